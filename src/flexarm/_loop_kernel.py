@@ -1,0 +1,145 @@
+"""The compiled sampled-data closed loop: sample, control, hold, integrate, record."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._control_kernel import control_step
+from ._plant_kernel import rk4_steps
+
+REF_NONE, REF_SINE, REF_QUINTIC, REF_TABLE = range(4)
+
+STATUS_OK, STATUS_DIVERGED = 0, -1
+
+
+@njit(cache=True)
+def reference_value(t, rp, rtab, out):
+    """Joint-angle reference and its first two derivatives at t.
+
+    rp = [kind, a, b, c, d]: sine a sin(2 pi b t + c) + d; quintic from a to b starting
+    at c lasting d; table: linear interpolation of rtab columns (t, r, dr, ddr).
+    """
+    kind = int(rp[0])
+    if kind == REF_SINE:
+        w = 2.0 * np.pi * rp[2]
+        out[0] = rp[1] * np.sin(w * t + rp[3]) + rp[4]
+        out[1] = rp[1] * w * np.cos(w * t + rp[3])
+        out[2] = -rp[1] * w * w * np.sin(w * t + rp[3])
+    elif kind == REF_QUINTIC:
+        T = rp[4]
+        tau = (t - rp[3]) / T
+        if tau <= 0.0:
+            tau = 0.0
+        elif tau >= 1.0:
+            tau = 1.0
+        d = rp[2] - rp[1]
+        out[0] = rp[1] + d * (10.0 * tau**3 - 15.0 * tau**4 + 6.0 * tau**5)
+        if tau <= 0.0 or tau >= 1.0:
+            out[1] = 0.0
+            out[2] = 0.0
+        else:
+            out[1] = d / T * (30.0 * tau**2 - 60.0 * tau**3 + 30.0 * tau**4)
+            out[2] = d / T**2 * (60.0 * tau - 180.0 * tau**2 + 120.0 * tau**3)
+    elif kind == REF_TABLE:
+        m = rtab.shape[0]
+        if t <= rtab[0, 0]:
+            k = 0
+            f = 0.0
+        elif t >= rtab[m - 1, 0]:
+            k = m - 2
+            f = 1.0
+        else:
+            k = np.searchsorted(rtab[:, 0], t, side="right") - 1
+            f = (t - rtab[k, 0]) / (rtab[k + 1, 0] - rtab[k, 0])
+        for c in range(3):
+            out[c] = (1.0 - f) * rtab[k, c + 1] + f * rtab[k + 1, c + 1]
+    else:
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
+
+
+@njit(cache=True)
+def _measure(x, y, k, noise, quant):
+    """y = x + noise[k], then the encoder angles (theta_M, theta_J) quantised."""
+    for i in range(x.shape[0]):
+        y[i] = x[i]
+    if noise.shape[0] > 0:
+        for i in range(x.shape[0]):
+            y[i] += noise[k, i]
+    for i in range(2):
+        if quant[i] > 0.0:
+            y[i] = np.round(y[i] / quant[i]) * quant[i]
+
+
+@njit(cache=True)
+def _finite_and_bounded(x, bounds, N):
+    """All states finite and within bounds[:ns]; gear deflection within bounds[ns]."""
+    ns = x.shape[0]
+    for i in range(ns):
+        v = x[i]
+        if not np.isfinite(v) or abs(v) > bounds[i]:
+            return False
+    return abs(x[0] / N - x[1]) <= bounds[ns]
+
+
+@njit(cache=True)
+def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, dp, entry,
+                cp, cs, kf, aq, ctab, grid, rules, centres, half_width, rp, rtab,
+                noise, quant, bounds, out_t, out_x, out_tau, out_ref, x_last):
+    """Run ``n_samples`` controller periods; record every ``rec_sub`` RK4 substeps.
+
+    Returns (status, number of records, index of the offending sample).
+    """
+    ns = x0.shape[0]
+    x = x0.copy()
+    y = np.empty(ns)
+    work = np.empty((5, ns))
+    ref = np.zeros(3)
+    hstep = Ts / n_sub
+    nrec = 0
+    t = t0
+    sub_count = 0
+    for k in range(n_samples):
+        t = t0 + k * Ts
+        reference_value(t, rp, rtab, ref)
+        _measure(x, y, k, noise, quant)
+        tau = control_step(t, y, ref[0], ref[1], ref[2], cp, cs, kf, aq, ctab, grid, rules,
+                           centres, half_width)
+        done = 0
+        while done < n_sub:
+            if sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
+                tr = t + done * hstep
+                out_t[nrec] = tr
+                for i in range(ns):
+                    out_x[nrec, i] = x[i]
+                out_tau[nrec] = tau
+                if done == 0:
+                    out_ref[nrec, 0] = ref[0]
+                    out_ref[nrec, 1] = ref[1]
+                    out_ref[nrec, 2] = ref[2]
+                else:
+                    reference_value(tr, rp, rtab, out_ref[nrec])
+                nrec += 1
+            steps = rec_sub - (sub_count % rec_sub)
+            if steps > n_sub - done:
+                steps = n_sub - done
+            rk4_steps(t + done * hstep, x, tau, hstep, steps, sp, h, w2, mc, C, dp, entry,
+                      work)
+            done += steps
+            sub_count += steps
+        if not _finite_and_bounded(x, bounds, sp[2]):
+            x_last[:] = x
+            return STATUS_DIVERGED, nrec, k
+    # final state
+    if sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
+        tr = t0 + n_samples * Ts
+        out_t[nrec] = tr
+        for i in range(ns):
+            out_x[nrec, i] = x[i]
+        out_tau[nrec] = out_tau[nrec - 1] if nrec > 0 else 0.0
+        reference_value(tr, rp, rtab, out_ref[nrec])
+        nrec += 1
+    x_last[:] = x
+    return STATUS_OK, nrec, n_samples

@@ -1,0 +1,410 @@
+r"""Digital controllers: one narrow interface, compiled laws.
+
+Every controller has a ``sample_time`` (s), ``reset()``, and ``step(t, y) -> tau_M``
+mapping the time and the measured state ``y`` (the plant's state layout) to the motor
+torque, held constant over the next sample.  The built-in laws are compiled (numba) and
+the closed loop of :func:`flexarm.simulate` runs them without leaving machine code;
+any other object with the same three members also works (in a slower Python loop).
+
+Slow laws act on the joint angle, with :math:`e = \theta_J - \theta^*`,
+:math:`s = \dot e + \lambda e` and :math:`M_s = I_0 + N^2 J_M` of the controller's model:
+
+* :class:`SMC` (eq. 26): :math:`\bar\tau = \frac{M_s}{N}(\ddot\theta^* - \lambda\dot e
+  - \hat\rho\,\mathrm{sgn}(s))`, optionally with a boundary layer :math:`\mathrm{sat}(s/\Phi)`;
+* :class:`FuzzySMC`: the switching term from the paper's 9-rule fuzzy table;
+* :class:`PD` and :class:`ComputedTorque` baselines; :class:`OpenLoop`.
+
+:class:`FastFeedback` adds :math:`\tau_f = -K_f x_f` on the fast states, and
+:class:`Composite` is :math:`\tau = \bar\tau + \tau_f` (paper section IV).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _control_kernel as ck
+from .errors import ConfigError, DesignError
+from .model import ArmModel
+from .perturbation import SingularPerturbation
+from .references import NoReference, Reference
+
+__all__ = ["Controller", "OpenLoop", "SMC", "FuzzySMC", "PD", "ComputedTorque",
+           "FastFeedback", "Composite", "fast_lqr", "PAPER_FAST_GAIN", "fuzzy_delta_rho"]
+
+PAPER_FAST_GAIN = (-0.7089, -0.418, 6.3735, 0.3369)
+"""The paper's K_opt for Q = diag(100, 10, 10, 10), R = 100 (one mode, scaled states)."""
+
+DEFUZZIFICATIONS = {"weighted_average": ck.DEFUZZ_WAVG, "centroid": ck.DEFUZZ_CENTROID}
+INTERPRETATIONS = {"additive": ck.INTERP_ADDITIVE, "adaptive": ck.INTERP_ADAPTIVE}
+TNORMS = {"min": ck.TNORM_MIN, "product": ck.TNORM_PROD}
+_GRID_POINTS = 401
+
+
+def _positive(key, value, allow_zero=False):
+    ok = value >= 0 if allow_zero else value > 0
+    if not (np.isfinite(value) and ok):
+        raise ConfigError(f"{key} = {value} is out of range: must be "
+                          f"{'>= 0' if allow_zero else '> 0'}")
+    return float(value)
+
+
+class Controller:
+    """Interface of a digital controller (duck-typed: any object with these members)."""
+
+    sample_time: float = 1e-3
+
+    def reset(self) -> None:
+        """Forget all memory (filters, adaptation) before a new run."""
+
+    def step(self, t: float, y: np.ndarray) -> float:  # pragma: no cover - interface
+        """Motor torque (N m) from time t (s) and measured state y."""
+        raise NotImplementedError
+
+
+class _Compiled(Controller):
+    """A built-in law: parameters in a flat array, memory in another (see _control_kernel)."""
+
+    def __init__(self, model: ArmModel, reference: Reference | None, sample_time: float,
+                 torque_limit: float | None):
+        self.model = model
+        self.reference = NoReference() if reference is None else reference
+        self.sample_time = _positive("controller.sample_time", sample_time)
+        self.torque_limit = None if torque_limit in (None, 0) else _positive(
+            "controller.torque_limit", torque_limit)
+        p = model.params
+        self._cp = np.zeros(ck.CP_SIZE)
+        cp = self._cp
+        cp[ck.CP_MS] = model.slow_inertia
+        cp[ck.CP_N] = p.gear_ratio
+        cp[ck.CP_I0] = model.I0
+        cp[ck.CP_KGEAR] = p.gear_stiffness
+        cp[ck.CP_JM] = p.motor_inertia
+        cp[ck.CP_TS] = self.sample_time
+        cp[ck.CP_TAUMAX] = 0.0 if self.torque_limit is None else self.torque_limit
+        self._cs = np.zeros(ck.CS_SIZE)
+        self._kf = np.zeros(2 * model.n_modes + 2)
+        self._aq = np.zeros(model.n_modes)
+        self._ctab = np.zeros((0, 2))
+        self._grid = np.linspace(-ck.OUT_UNIVERSE, ck.OUT_UNIVERSE, _GRID_POINTS)
+
+    def reset(self) -> None:
+        self._cs[:] = 0.0
+        self._cs[ck.CS_RHOHAT] = self._cp[ck.CP_RHO0]
+
+    def kernel(self):
+        """Arrays the compiled loop needs: (cp, cs, kf, aq, ctab, grid)."""
+        return self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid
+
+    def step(self, t: float, y) -> float:
+        y = np.asarray(y, dtype=float)
+        r, dr, ddr = (float(v) for v in self.reference(float(t)))
+        return float(ck.control_step(float(t), y, r, dr, ddr, self._cp, self._cs, self._kf,
+                                     self._aq, self._ctab, self._grid, ck.RULES,
+                                     ck.OUT_CENTRES, ck.OUT_HALF_WIDTH))
+
+    @property
+    def last_torque(self) -> float:
+        return float(self._cs[ck.CS_TAU])
+
+    def settings(self) -> dict:  # pragma: no cover - overridden
+        return {}
+
+
+class OpenLoop(_Compiled):
+    """Motor torque from a table (t, tau), read at each sample and held (ZOH)."""
+
+    def __init__(self, times, torques, model: ArmModel, sample_time=1e-3, torque_limit=None):
+        super().__init__(model, None, sample_time, torque_limit)
+        t = np.asarray(times, float)
+        tau = np.asarray(torques, float)
+        if t.ndim != 1 or t.shape != tau.shape or len(t) < 1:
+            raise ConfigError("controller.torque_file must give matching columns t, tau")
+        self._cp[ck.CP_CODE] = ck.SLOW_OPENLOOP
+        self._ctab = np.column_stack([t, tau])
+
+    def settings(self):
+        return {"type": "openloop", "samples_in_profile": int(len(self._ctab))}
+
+
+class SMC(_Compiled):
+    """Sliding-mode control, paper eq. 26.
+
+    Parameters
+    ----------
+    lam : float
+        Sliding-surface slope lambda (1/s); the paper uses 70.
+    gain : float
+        Switching gain rho_hat = |E| + xi (rad/s^2); it must exceed the bound of the
+        acceleration-level uncertainty.
+    boundary_layer : float
+        Phi > 0 replaces sgn(s) by sat(s/Phi); 0 (default) is the pure sgn of the paper.
+    """
+
+    def __init__(self, model, reference, lam=70.0, gain=22.0, boundary_layer=0.0,
+                 sample_time=1e-3, torque_limit=None):
+        super().__init__(model, reference, sample_time, torque_limit)
+        cp = self._cp
+        cp[ck.CP_CODE] = ck.SLOW_SMC
+        cp[ck.CP_LAMBDA] = _positive("controller.lambda", lam)
+        cp[ck.CP_RHO] = _positive("controller.gain", gain, allow_zero=True)
+        cp[ck.CP_PHI] = _positive("controller.boundary_layer", boundary_layer, allow_zero=True)
+
+    def settings(self):
+        cp = self._cp
+        return {"type": "smc", "lambda": cp[ck.CP_LAMBDA], "gain": cp[ck.CP_RHO],
+                "boundary_layer": cp[ck.CP_PHI], "sample_time": self.sample_time}
+
+
+def fuzzy_delta_rho(s_n, ds_n, defuzzification="weighted_average", tnorm="min",
+                    grid_points=_GRID_POINTS):
+    """The fuzzy table's output for normalised inputs (vectorised convenience wrapper)."""
+    grid = np.linspace(-ck.OUT_UNIVERSE, ck.OUT_UNIVERSE, grid_points)
+    d = DEFUZZIFICATIONS[defuzzification]
+    tn = TNORMS[tnorm]
+    s_n, ds_n = np.broadcast_arrays(np.asarray(s_n, float), np.asarray(ds_n, float))
+    out = np.empty(s_n.shape)
+    for idx in np.ndindex(s_n.shape):
+        out[idx] = ck.fuzzy_output(s_n[idx], ds_n[idx], d, tn, grid, ck.RULES,
+                                   ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
+    return out
+
+
+class FuzzySMC(_Compiled):
+    r"""Fuzzy sliding-mode control with the paper's 9-rule table (section IV.A).
+
+    The fuzzy system maps normalised :math:`(k_s s, k_{\dot s}\dot s)` (universes [-2, 2]
+    and [-4, 4], three triangular sets N, Z, P each) to :math:`\Delta\rho` in [-2, 2]
+    (seven triangular sets NB..PB).  ``s_dot`` is the backward difference of s over one
+    sample.  Interpretations (``NOTES.md`` section 5):
+
+    * ``"additive"`` (default): switching term :math:`-\rho\,\mathrm{sgn}(s) + k_u\Delta\rho`,
+      i.e. :math:`\hat\rho = \rho - \mathrm{sgn}(s)\,k_u\Delta\rho`;
+    * ``"adaptive"``: :math:`\dot{\hat\rho} = -\gamma\,\mathrm{sgn}(s)\Delta\rho`, kept in
+      [rho_min, rho_max], switching term :math:`-\hat\rho\,\mathrm{sgn}(s)`.
+
+    Use :meth:`design` for the documented choice of the scaling gains.
+    """
+
+    def __init__(self, model, reference, lam=70.0, rho=2.0, input_gain_s=1.0,
+                 input_gain_ds=1.0, output_gain=1.0, defuzzification="weighted_average",
+                 interpretation="additive", tnorm="min", adaptation_rate=100.0,
+                 rho_min=0.0, rho_max=100.0, boundary_layer=0.0, sample_time=1e-3,
+                 torque_limit=None):
+        super().__init__(model, reference, sample_time, torque_limit)
+        for key, val, table in (("controller.defuzzification", defuzzification, DEFUZZIFICATIONS),
+                                ("controller.interpretation", interpretation, INTERPRETATIONS),
+                                ("controller.tnorm", tnorm, TNORMS)):
+            if val not in table:
+                raise ConfigError(f"{key} = {val!r} is not allowed; choose one of "
+                                  + ", ".join(table))
+        cp = self._cp
+        cp[ck.CP_CODE] = ck.SLOW_FSMC
+        cp[ck.CP_LAMBDA] = _positive("controller.lambda", lam)
+        cp[ck.CP_RHO] = _positive("controller.rho", rho, allow_zero=True)
+        cp[ck.CP_KS] = _positive("controller.input_gain_s", input_gain_s)
+        cp[ck.CP_KDS] = _positive("controller.input_gain_ds", input_gain_ds, allow_zero=True)
+        cp[ck.CP_KU] = _positive("controller.output_gain", output_gain, allow_zero=True)
+        cp[ck.CP_DEFUZZ] = DEFUZZIFICATIONS[defuzzification]
+        cp[ck.CP_INTERP] = INTERPRETATIONS[interpretation]
+        cp[ck.CP_TNORM] = TNORMS[tnorm]
+        cp[ck.CP_GAMMA] = _positive("controller.adaptation_rate", adaptation_rate, True)
+        cp[ck.CP_RHOMIN] = _positive("controller.rho_min", rho_min, True)
+        cp[ck.CP_RHOMAX] = _positive("controller.rho_max", rho_max)
+        if rho_max < rho_min:
+            raise ConfigError(f"controller.rho_max = {rho_max} is out of range: must be "
+                              f">= controller.rho_min = {rho_min}")
+        cp[ck.CP_RHO0] = min(max(rho, rho_min), rho_max)
+        cp[ck.CP_PHI] = _positive("controller.boundary_layer", boundary_layer, True)
+        self.defuzzification = defuzzification
+        self.interpretation = interpretation
+        self.tnorm = tnorm
+        self.reset()
+
+    @staticmethod
+    def design_gains(lam, rho, disturbance_bound, xi, sample_time,
+                     defuzzification="weighted_average", tnorm="min"):
+        r"""Scaling gains from the loop's own numbers (no fitting to results).
+
+        * output gain :math:`k_u`: with :math:`\dot s \approx 0` (sliding) and s at the edge
+          of its universe the table gives rule R2 (NM); :math:`k_u|\Delta\rho(2, 0)|`
+          must cover the disturbance bound plus :math:`\xi`;
+        * s gain :math:`k_s`: the small-signal gain of the fuzzy term in s,
+          :math:`g = k_u k_s\,|\partial\Delta\rho/\partial s_n|` (secant over the universe),
+          is set to the deadbeat gain :math:`1/T_s` of the sampled s-dynamics
+          :math:`s_{k+1} = s_k + T_s(E - g s_k)`; larger gains oscillate, smaller leave
+          more error.  The steady |e| is then about :math:`(|E| - \rho) T_s / \lambda`;
+        * ds gain :math:`k_{\dot s}`: the universe edge 4 is mapped to the largest
+          :math:`|\dot s|` the loop can produce, :math:`|E| + \rho + k_u\max|\Delta\rho|`.
+        """
+        edge = abs(float(fuzzy_delta_rho(ck.S_UNIVERSE, 0.0, defuzzification, tnorm)))
+        k_u = (disturbance_bound + xi) / edge
+        slope = edge / ck.S_UNIVERSE
+        k_s = 1.0 / (sample_time * k_u * slope)
+        top = abs(float(fuzzy_delta_rho(ck.S_UNIVERSE, ck.DS_UNIVERSE, defuzzification, tnorm)))
+        ds_max = disturbance_bound + rho + k_u * top
+        k_ds = ck.DS_UNIVERSE / ds_max
+        return {"input_gain_s": k_s, "input_gain_ds": k_ds, "output_gain": k_u}
+
+    @classmethod
+    def design(cls, model, reference, lam=70.0, rho=2.0, disturbance_bound=20.0, xi=2.0,
+               sample_time=1e-3, defuzzification="weighted_average", tnorm="min", **kw):
+        """A FuzzySMC with the gains of :meth:`design_gains`."""
+        gains = cls.design_gains(lam, rho, disturbance_bound, xi, sample_time,
+                                 defuzzification, tnorm)
+        return cls(model, reference, lam=lam, rho=rho, sample_time=sample_time,
+                   defuzzification=defuzzification, tnorm=tnorm, **gains, **kw)
+
+    @property
+    def rho_hat(self) -> float:
+        """Current adapted switching gain (adaptive interpretation)."""
+        return float(self._cs[ck.CS_RHOHAT])
+
+    def settings(self):
+        cp = self._cp
+        return {"type": "fsmc", "lambda": cp[ck.CP_LAMBDA], "rho": cp[ck.CP_RHO],
+                "input_gain_s": cp[ck.CP_KS], "input_gain_ds": cp[ck.CP_KDS],
+                "output_gain": cp[ck.CP_KU], "defuzzification": self.defuzzification,
+                "interpretation": self.interpretation, "tnorm": self.tnorm,
+                "adaptation_rate": cp[ck.CP_GAMMA], "rho_min": cp[ck.CP_RHOMIN],
+                "rho_max": cp[ck.CP_RHOMAX], "boundary_layer": cp[ck.CP_PHI],
+                "sample_time": self.sample_time}
+
+
+class PD(_Compiled):
+    """Joint PD: tau_M = -(kp e + kd de)/N (+ M_s ddtheta*/N with ``feedforward``)."""
+
+    def __init__(self, model, reference, kp=10.0, kd=1.0, feedforward=False, sample_time=1e-3,
+                 torque_limit=None):
+        super().__init__(model, reference, sample_time, torque_limit)
+        cp = self._cp
+        cp[ck.CP_CODE] = ck.SLOW_PD
+        cp[ck.CP_KP] = _positive("controller.kp", kp, True)
+        cp[ck.CP_KD] = _positive("controller.kd", kd, True)
+        cp[ck.CP_FF] = 1.0 if feedforward else 0.0
+
+    def settings(self):
+        cp = self._cp
+        return {"type": "pd", "kp": cp[ck.CP_KP], "kd": cp[ck.CP_KD],
+                "feedforward": bool(cp[ck.CP_FF]), "sample_time": self.sample_time}
+
+
+class ComputedTorque(_Compiled):
+    """Rigid-model inverse dynamics: tau_M = (M_s/N)(ddtheta* - kd de - kp e)."""
+
+    def __init__(self, model, reference, kp=400.0, kd=40.0, sample_time=1e-3,
+                 torque_limit=None):
+        super().__init__(model, reference, sample_time, torque_limit)
+        cp = self._cp
+        cp[ck.CP_CODE] = ck.SLOW_CT
+        cp[ck.CP_KP] = _positive("controller.kp", kp, True)
+        cp[ck.CP_KD] = _positive("controller.kd", kd, True)
+
+    def settings(self):
+        cp = self._cp
+        return {"type": "computed_torque", "kp": cp[ck.CP_KP], "kd": cp[ck.CP_KD],
+                "sample_time": self.sample_time}
+
+
+def fast_lqr(A, B, Q, R):
+    """``K, S, E = fast_lqr(A, B, Q, R)``: continuous LQR through python-control.
+
+    Minimises the integral of x'Qx + u'Ru for dx/dt = Ax + Bu; u = -Kx.
+    """
+    import control
+
+    K, S, E = control.lqr(np.asarray(A, float), np.asarray(B, float), np.asarray(Q, float),
+                          np.atleast_2d(np.asarray(R, float)))
+    return np.asarray(K), np.asarray(S), np.asarray(E)
+
+
+def _expand_weights(Q, n):
+    q = np.asarray(Q, float).ravel()
+    if q.size == 4:  # per-kind weights of the paper: (q, dq, delta, ddelta), for any n
+        q = np.concatenate([np.full(n, q[0]), np.full(n, q[1]), q[2:]])
+    if q.size != 2 * n + 2:
+        raise ConfigError(f"controller.fast.Q has {q.size} values: give 4 (paper form) or "
+                          f"2n+2 = {2 * n + 2}")
+    if np.any(q < 0) or not np.all(np.isfinite(q)):
+        raise ConfigError("controller.fast.Q must hold finite values >= 0")
+    return np.diag(q)
+
+
+class FastFeedback:
+    """Fast state feedback tau_f = -K_f x_f on the scaled fast states (paper eq. 26, IV.B).
+
+    Build it with :meth:`lqr` (gain computed from the fast subsystem) or :meth:`from_gain`
+    (a given gain, e.g. the paper's ``PAPER_FAST_GAIN``).  ``gain_scaled`` acts on
+    (k_c(q-q_bar), eps k_c dq, k_c(delta-delta_bar), eps k_c ddelta); ``gain_physical`` on
+    the physical deviations.
+    """
+
+    def __init__(self, model: ArmModel, gain_scaled, source: str = "given"):
+        self.model = model
+        self.sp = SingularPerturbation(model)
+        n = model.n_modes
+        k = np.asarray(gain_scaled, float).ravel()
+        if k.size == 4 and n > 1:  # a one-mode gain: leave the higher modes unfed
+            k = np.concatenate([[k[0]], np.zeros(n - 1), [k[1]], np.zeros(n - 1), k[2:]])
+        if k.size != 2 * n + 2 or not np.all(np.isfinite(k)):
+            raise ConfigError(f"controller.fast.gain must have 4 or 2n+2 = {2 * n + 2} "
+                              "finite values")
+        self.gain_scaled = k
+        self.gain_physical = self.sp.physical_gain(k)
+        self.source = source
+
+    @classmethod
+    def lqr(cls, model, Q=(100.0, 10.0, 10.0, 10.0), R=100.0, form="corrected"):
+        sp = SingularPerturbation(model)
+        sp.check_controllable(form)
+        A, B = sp.fast_subsystem(form, "scaled")
+        if not (np.isfinite(R) and float(np.asarray(R).ravel()[0]) > 0):
+            raise ConfigError(f"controller.fast.R = {R} is out of range: must be > 0")
+        K, _, _ = fast_lqr(A, B, _expand_weights(Q, model.n_modes), R)
+        return cls(model, K, source=f"lqr ({form} fast subsystem)")
+
+    @classmethod
+    def from_gain(cls, model, gain="paper"):
+        if isinstance(gain, str):
+            if gain != "paper":
+                raise ConfigError(f"controller.fast.gain = {gain!r}: the only preset is 'paper'")
+            return cls(model, PAPER_FAST_GAIN, source="paper K_opt")
+        return cls(model, gain)
+
+    def closed_loop_eigenvalues(self, form="corrected", coordinates="scaled"):
+        A, B = self.sp.fast_subsystem(form, coordinates)
+        k = self.gain_scaled if coordinates == "scaled" else self.gain_physical
+        return np.linalg.eigvals(A - B @ k[None, :])
+
+    def settings(self):
+        return {"source": self.source, "gain_scaled": self.gain_scaled.tolist()}
+
+
+class Composite(_Compiled):
+    """tau = tau_bar(slow law) + tau_f(fast feedback), then the optional torque limit."""
+
+    def __init__(self, slow: _Compiled, fast: FastFeedback | None, torque_limit=None):
+        if not isinstance(slow, _Compiled) or isinstance(slow, Composite):
+            raise DesignError("Composite needs a built-in slow law (SMC, FuzzySMC, PD, ...)")
+        limit = slow.torque_limit if torque_limit is None else torque_limit
+        super().__init__(slow.model, slow.reference, slow.sample_time, limit)
+        self.slow = slow
+        self.fast = fast
+        self._cp = slow._cp.copy()
+        self._cp[ck.CP_TAUMAX] = 0.0 if self.torque_limit is None else self.torque_limit
+        self._ctab = slow._ctab
+        self._grid = slow._grid
+        if fast is not None:
+            if fast.model.n_modes != slow.model.n_modes:
+                raise DesignError("the fast feedback and the slow law use models with "
+                                  "different n_modes")
+            self._cp[ck.CP_FAST] = 1.0
+            self._kf = fast.gain_physical.copy()
+            self._aq = fast.sp.quasi_steady_coefficients.copy()
+        self.reset()
+
+    def settings(self):
+        d = {"type": "composite", "slow": self.slow.settings(),
+             "torque_limit": self.torque_limit}
+        if self.fast is not None:
+            d["fast"] = self.fast.settings()
+        return d

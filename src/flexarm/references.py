@@ -1,0 +1,136 @@
+"""Joint-angle references theta*(t) with their first two derivatives."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._loop_kernel import REF_NONE, REF_QUINTIC, REF_SINE, REF_TABLE, reference_value
+from .errors import ConfigError
+
+__all__ = ["Reference", "Sine", "Quintic", "TableReference", "NoReference"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Base class: ``r, dr, ddr = ref(t)``; ``kernel()`` gives the compiled form."""
+
+    def kernel(self):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __call__(self, t):
+        rp, rtab = self.kernel()
+        t = np.asarray(t, dtype=float)
+        out = np.empty(t.shape + (3,))
+        buf = np.empty(3)
+        for idx, tt in np.ndenumerate(t):
+            reference_value(float(tt), rp, rtab, buf)
+            out[idx] = buf
+        return out[..., 0], out[..., 1], out[..., 2]
+
+    @property
+    def move_end(self) -> float | None:
+        """End time of a rest-to-rest move, None for a continuing reference."""
+        return None
+
+
+_EMPTY_TABLE = np.zeros((2, 4))
+
+
+@dataclass(frozen=True)
+class NoReference(Reference):
+    def kernel(self):
+        return np.array([REF_NONE, 0.0, 0.0, 0.0, 0.0]), _EMPTY_TABLE
+
+
+@dataclass(frozen=True)
+class Sine(Reference):
+    """theta* = amplitude sin(2 pi frequency t + phase) + offset; the paper's is 2 sin(2 pi t)."""
+
+    amplitude: float = 2.0
+    frequency: float = 1.0
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def kernel(self):
+        return (np.array([REF_SINE, self.amplitude, self.frequency, self.phase, self.offset]),
+                _EMPTY_TABLE)
+
+
+@dataclass(frozen=True)
+class Quintic(Reference):
+    """Rest-to-rest quintic move from ``start`` to ``end`` (rad), beginning at ``t0``."""
+
+    start: float = 0.0
+    end: float = 1.0
+    t0: float = 0.0
+    duration: float = 1.0
+
+    def __post_init__(self):
+        if not self.duration > 0:
+            raise ConfigError(f"reference.duration = {self.duration} is out of range: must be > 0 (s)")
+
+    def kernel(self):
+        return (np.array([REF_QUINTIC, self.start, self.end, self.t0, self.duration]),
+                _EMPTY_TABLE)
+
+    @property
+    def move_end(self) -> float:
+        return self.t0 + self.duration
+
+
+@dataclass(frozen=True)
+class TableReference(Reference):
+    """Tabulated reference, linearly interpolated; derivatives by finite differences if absent."""
+
+    table: np.ndarray = field(repr=False, default_factory=lambda: _EMPTY_TABLE)
+    source: str = ""
+
+    def kernel(self):
+        return np.array([REF_TABLE, 0.0, 0.0, 0.0, 0.0]), self.table
+
+    @classmethod
+    def from_csv(cls, path, key: str = "reference.file") -> TableReference:
+        """Columns ``t, theta`` and optionally ``dtheta, ddtheta`` (rad, rad/s, rad/s^2)."""
+        cols = read_csv_columns(path, key, required=("t", "theta"))
+        t = cols["t"]
+        r = cols["theta"]
+        dr = cols.get("dtheta")
+        if dr is None:
+            dr = np.gradient(r, t)
+        ddr = cols.get("ddtheta")
+        if ddr is None:
+            ddr = np.gradient(dr, t)
+        return cls(np.column_stack([t, r, dr, ddr]), str(path))
+
+
+def read_csv_columns(path, key: str, required=("t",)) -> dict[str, np.ndarray]:
+    """Read a numeric CSV with a header into columns; one-line errors naming ``key``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{key} = {str(path)!r}: file not found")
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if len(rows) < 3:
+        raise ConfigError(f"{key} = {str(path)!r} needs a header and at least 2 rows")
+    header = [h.strip() for h in rows[0]]
+    for name in required:
+        if name not in header:
+            raise ConfigError(f"{key} = {str(path)!r} lacks column {name!r}; "
+                              f"needs columns {', '.join(required)}")
+    try:
+        data = np.array([[float(c) for c in r] for r in rows[1:]])
+    except ValueError as exc:
+        raise ConfigError(f"{key} = {str(path)!r} has a non-numeric entry ({exc})") from None
+    if data.shape[1] != len(header):
+        raise ConfigError(f"{key} = {str(path)!r}: rows do not match the header")
+    if not np.all(np.isfinite(data)):
+        raise ConfigError(f"{key} = {str(path)!r} has a non-finite value")
+    t = data[:, header.index("t")]
+    if np.any(np.diff(t) <= 0):
+        raise ConfigError(f"{key} = {str(path)!r}: column t must be strictly increasing")
+    return {h: data[:, i] for i, h in enumerate(header)}
