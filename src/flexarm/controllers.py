@@ -363,6 +363,28 @@ class FastFeedback:
         return cls(model, K, source=f"lqr ({form} fast subsystem)")
 
     @classmethod
+    def dlqr(cls, model, sample_time, Q=(100.0, 10.0, 10.0, 10.0), R=100.0, form="corrected"):
+        """Discrete-time LQR on the zero-order-hold equivalent of the fast subsystem.
+
+        The same weights as :meth:`lqr` (on the scaled states), but designed for the
+        controller's sample time: at Ts = 1 ms the gear mode (about 5,200 rad/s) lies
+        above the Nyquist frequency (3,142 rad/s), so a continuous-time gain applied by
+        a sampled controller can destabilise the loop.
+        """
+        import control
+
+        sp = SingularPerturbation(model)
+        sp.check_controllable(form)
+        A, B = sp.fast_subsystem(form, "physical")
+        S = sp.scaling()
+        Qs = _expand_weights(Q, model.n_modes)
+        Qp = S[:, None] * Qs * S[None, :]
+        sysd = control.c2d(control.ss(A, B, np.eye(A.shape[0]), 0), sample_time, "zoh")
+        Kp, _, _ = control.dlqr(sysd.A, sysd.B, Qp, np.atleast_2d(float(R)))
+        return cls(model, np.asarray(Kp).ravel() / S,
+                   source=f"discrete lqr ({form} fast subsystem, Ts = {sample_time:g} s)")
+
+    @classmethod
     def from_gain(cls, model, gain="paper"):
         if isinstance(gain, str):
             if gain != "paper":

@@ -1,0 +1,163 @@
+"""The ``flexarm`` command line: modes, simulate, reproduce.
+
+Bad input is reported as one line ``flexarm: error: ...`` on stderr with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import FlexarmError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other error
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _arm_from(args):
+    from .parameters import ArmParameters
+    from .scenario import resolve
+    from .tomlio import load_toml
+
+    if args.config:
+        raw = load_toml(args.config)
+        st = resolve(raw, Path(args.config).parent)
+        n = st["model"]["n_modes"]
+        nl = st["model"]["nonlinearity"]
+        params = ArmParameters(**st["arm"])
+    else:
+        n, nl, params = 2, "paper", ArmParameters()
+    if args.n_modes is not None:
+        n = args.n_modes
+    return params, n, nl
+
+
+def cmd_modes(args) -> int:
+    from .model import ArmModel
+    from .modes import _check_n
+
+    params, n, nl = _arm_from(args)
+    _check_n(n)
+    model = ArmModel(params, n, nl)
+    modes = model.modes
+    free = model.chain_frequencies()
+    locked = model.chain_frequencies(motor_locked=True)
+    data = {"clamped": {"beta_L": modes.beta_L.tolist(), "omega_rad_s": modes.omega.tolist(),
+                        "freq_hz": modes.freq_hz.tolist()},
+            "chain_free": {"omega_rad_s": free.tolist()},
+            "chain_motor_locked": {"omega_rad_s": locked.tolist()}}
+    if args.plot:
+        from .plotting import plot_modes
+
+        plot_modes(modes, args.plot)
+    if args.json:
+        json.dump(data, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    p = params
+    print(f"Clamped-mass modes: L = {p.length:g} m, rho*A = {p.rho_a:.4g} kg/m, "
+          f"EI = {p.bending_stiffness:g} N m^2, m_p = {p.tip_mass:g} kg "
+          f"(mass ratio {p.mass_ratio:.4f})")
+    print(f"{'mode':>4} {'beta L':>10} {'omega [rad/s]':>14} {'f [Hz]':>10}")
+    for i in range(n):
+        print(f"{i + 1:>4} {modes.beta_L[i]:>10.5f} {modes.omega[i]:>14.3f} "
+              f"{modes.freq_hz[i]:>10.3f}")
+    print()
+    print(f"Chain (motor + gear K = {p.gear_stiffness:g} N m/rad, N = {p.gear_ratio:g} "
+          "+ hub + beam + payload), rad/s:")
+    print(f"{'':>4} {'free':>14} {'motor locked':>14}")
+    for i in range(max(len(free), len(locked))):
+        a = f"{free[i]:>14.3f}" if i < len(free) else " " * 14
+        b = f"{locked[i]:>14.3f}" if i < len(locked) else " " * 14
+        print(f"{i + 1:>4} {a} {b}")
+    if args.plot:
+        print(f"\nmode shapes written to {args.plot}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .metrics import run_metrics
+    from .runio import write_run
+    from .scenario import build, resolve
+    from .simulation import simulate
+    from .tomlio import load_toml
+
+    path = Path(args.scenario)
+    settings = resolve(load_toml(path), path.parent)
+    sc = build(settings)
+    res = simulate(sc.plant, sc.controller, sc.duration, sc.disturbance, sc.x0, sc.integrator,
+                   sc.recorder, sc.sensor)
+    mset = settings["metrics"]
+    metrics = run_metrics(res, mset["settle_time"], sc.reference, mset["residual_delay"],
+                          mset["settling_band"])
+    metrics["plant"] = res.plant
+    metrics["nonlinearity"] = sc.model.nonlinearity
+    metrics["substeps"] = res.substeps
+    title = settings.get("title") or path.stem
+    write_run(args.out, res, metrics, settings, f"{title} ({sc.controller.settings()['type']})")
+    print(res.message)
+    if not res.success:
+        print(f"flexarm: warning: {res.message}", file=sys.stderr)
+    for k in ("max_abs_error_deg", "max_abs_torque_Nm", "max_abs_tip_mm"):
+        if metrics.get(k) is not None:
+            print(f"  {k} = {metrics[k]:.6g}")
+    print(f"results written to {args.out}")
+    return 0 if res.success else 1
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    reproduce(Path(args.out), quick=args.quick)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = _Parser(prog="flexarm", description="Flexible-joint / flexible-link manipulator "
+                "modelling, control and simulation.")
+    p.add_argument("--version", action="version", version=f"flexarm {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    m = sub.add_parser("modes", help="assumed-mode and chain frequencies")
+    m.add_argument("--config", help="scenario TOML whose [arm] and [model] to use")
+    m.add_argument("--n-modes", type=int, help="number of modes (default 2 or the config's)")
+    m.add_argument("--json", action="store_true", help="print JSON to stdout")
+    m.add_argument("--plot", help="write the mode shapes (paper Fig. 6) to this PNG")
+    m.set_defaults(func=cmd_modes)
+    s = sub.add_parser("simulate", help="run a scenario TOML")
+    s.add_argument("scenario")
+    s.add_argument("--out", required=True, help="output folder")
+    s.set_defaults(func=cmd_simulate)
+    r = sub.add_parser("reproduce", help="reproduce the paper's section V into a folder")
+    r.add_argument("--out", default="results")
+    r.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
+    r.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FlexarmError as exc:
+        print(f"flexarm: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"flexarm: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("flexarm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

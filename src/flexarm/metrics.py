@@ -1,0 +1,100 @@
+"""Performance metrics of a closed-loop run (what ``metrics.json`` reports).
+
+Units are in the key names: ``_deg``, ``_mm``, ``_Nm``, ``_s``.  Errors are counted
+after a settling window (default 1 s) so that the initial transient does not dominate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .simulation import SimulationResult
+
+__all__ = ["tracking_metrics", "rest_to_rest_metrics", "run_metrics"]
+
+
+def _finite(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def tracking_metrics(res: SimulationResult, settle_time: float = 1.0) -> dict:
+    """Tracking error, torque, chattering index, tip deflection and control energy."""
+    t = res.t
+    w = t >= min(settle_time, t[-1])
+    e = np.degrees(res.error[w]) if res.has_reference else np.zeros(int(w.sum()))
+    tau = res.tau[w]
+    tip = res.u_tip[w] * 1e3
+    span = t[w][-1] - t[w][0] if w.sum() > 1 else 0.0
+    # the torque is held between samples: its total variation is the sum of jumps
+    tv = float(np.abs(np.diff(tau)).sum()) / span if span > 0 else 0.0
+    dthm = res.y[:, res.model.layout.dtheta_M]
+    out = {
+        "settle_time_s": settle_time,
+        "max_abs_error_deg": _finite(np.abs(e).max()) if e.size else None,
+        "rms_error_deg": _finite(np.sqrt(np.mean(e**2))) if e.size else None,
+        "max_abs_torque_Nm": _finite(np.abs(res.tau).max()),
+        "torque_tv_per_s": _finite(tv),
+        "max_abs_tip_mm": _finite(np.abs(tip).max()),
+        "rms_tip_mm": _finite(np.sqrt(np.mean(tip**2))),
+        "control_effort_N2m2s": _finite(np.trapezoid(res.tau**2, t)),
+        "actuator_work_J": _finite(np.trapezoid(np.abs(res.tau * dthm), t)),
+    }
+    if not res.has_reference:
+        out["max_abs_error_deg"] = None
+        out["rms_error_deg"] = None
+    return out
+
+
+def rest_to_rest_metrics(res: SimulationResult, move_end: float, move_size: float,
+                         residual_delay: float = 0.5, band: float = 0.02) -> dict:
+    """Residual vibration and hub error after a rest-to-rest move.
+
+    The window runs from ``move_end + residual_delay`` to the end of the run; it must be
+    at least 2 s long.  Settling time: from the end of the move until |e| stays within
+    ``band`` (fraction) of the move and the tip within the same fraction of L.
+    """
+    t = res.t
+    start = move_end + residual_delay
+    w = t >= start
+    window = float(t[-1] - start)
+    e = np.degrees(res.error)
+    tip = res.u_tip * 1e3
+    tol_e = band * abs(np.degrees(move_size))
+    tol_tip = band * res.model.params.length * 1e3
+    outside = (np.abs(e) > tol_e) | (np.abs(tip) > tol_tip)
+    after = t >= move_end
+    idx = np.nonzero(outside & after)[0]
+    if idx.size == 0:
+        settle = 0.0
+    elif idx[-1] == len(t) - 1:
+        settle = None
+    else:
+        settle = float(t[idx[-1] + 1] - move_end)
+    return {
+        "window_s": [start, float(t[-1])],
+        "window_ok": window >= 2.0 - 1e-9,
+        "residual_tip_mm": _finite(np.abs(tip[w]).max()) if w.any() else None,
+        "hub_error_deg": _finite(np.abs(e[w]).max()) if w.any() else None,
+        "settling_time_s": settle,
+        "settling_band": band,
+    }
+
+
+def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,
+                residual_delay: float = 0.5, band: float = 0.02) -> dict:
+    """All metrics of one run, with its status."""
+    out = {"status": "ok" if res.success else "diverged", "message": res.message}
+    if res.t.size < 2:
+        return out
+    out.update(tracking_metrics(res, settle_time))
+    move_end = getattr(reference, "move_end", None)
+    if move_end is not None:
+        out["rest_to_rest"] = rest_to_rest_metrics(
+            res, move_end, reference.end - reference.start, residual_delay, band)
+    if not res.success:
+        for k in ("max_abs_error_deg", "rms_error_deg"):
+            out[k] = None
+    return out

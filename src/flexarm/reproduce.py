@@ -1,0 +1,248 @@
+"""``flexarm reproduce``: the paper's section V, recomputed from stated settings.
+
+Every number in ``report.md`` and ``metrics.json`` is what the code computes from the
+settings written next to it; nothing is fitted to the paper's printed values.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import PAPER_FAST_GAIN, SMC, Composite, FastFeedback, FuzzySMC
+from .metrics import run_metrics
+from .model import ArmModel
+from .perturbation import SingularPerturbation
+from .plotting import plot_compare, plot_modes, plot_run
+from .references import Quintic, Sine
+from .runio import write_json, write_text
+from .simulation import Disturbance, FlexiblePlant, RigidPlant, simulate
+from .tomlio import dumps_toml
+
+__all__ = ["reproduce", "PAPER"]
+
+PAPER = {"lambda": 70.0, "rho": 2.0, "disturbance_amplitude": 20.0, "disturbance_frequency": 1.0,
+         "reference_amplitude": 2.0, "reference_frequency": 1.0, "sample_time": 1e-3,
+         "Q": [100.0, 10.0, 10.0, 10.0], "R": 100.0, "n_modes": 2}
+
+
+def _fmt(v, spec=".4g"):
+    return "diverged" if v is None else format(v, spec)
+
+
+def _rigid_section(out, dur, lines, metrics, settings):
+    model = ArmModel(n_modes=PAPER["n_modes"])
+    ref = Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"])
+    dist = Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"],
+                       entry="acceleration")
+    smc = SMC(model, ref, PAPER["lambda"], PAPER["disturbance_amplitude"] + PAPER["rho"],
+              sample_time=PAPER["sample_time"])
+    fsmc = FuzzySMC.design(model, ref, lam=PAPER["lambda"], rho=PAPER["rho"],
+                           disturbance_bound=PAPER["disturbance_amplitude"], xi=PAPER["rho"],
+                           sample_time=PAPER["sample_time"])
+    runs = {}
+    for key, c in (("smc", smc), ("fsmc", fsmc)):
+        res = simulate(RigidPlant(model), c, dur, dist)
+        runs[key] = res
+        metrics.setdefault("rigid", {})[key] = run_metrics(res, 1.0)
+        settings.setdefault("rigid", {})[key] = c.settings()
+    settings["rigid"]["disturbance"] = {"amplitude": dist.amplitude, "frequency": dist.frequency,
+                                        "entry": dist.entry}
+    settings["rigid"]["reference"] = {"type": "sine", "amplitude": ref.amplitude,
+                                      "frequency": ref.frequency}
+    settings["rigid"]["plant"] = "rigid (slow model, eq. 22)"
+    s, f = runs["smc"], runs["fsmc"]
+    plot_compare([("reference", s.t, s.ref[:, 0]), ("SMC", s.t, s.theta_J)],
+                 out / "fig4a_smc_tracking.png", r"$\theta_J$ [rad]",
+                 "Fig. 4a: sliding-mode tracking (rigid model)")
+    plot_compare([("reference", f.t, f.ref[:, 0]), ("fuzzy SMC", f.t, f.theta_J)],
+                 out / "fig4b_fsmc_tracking.png", r"$\theta_J$ [rad]",
+                 "Fig. 4b: fuzzy sliding-mode tracking (rigid model)")
+    plot_compare([("SMC", s.t, np.degrees(s.error)), ("fuzzy SMC", f.t, np.degrees(f.error))],
+                 out / "fig4c_errors.png", "error [deg]", "Fig. 4c: position errors")
+    plot_compare([("SMC", s.t, s.tau), ("fuzzy SMC", f.t, f.tau)], out / "fig5_torque.png",
+                 r"$\tau_M$ [N m]", "Fig. 5: control torque", step=True)
+    ms, mf = metrics["rigid"]["smc"], metrics["rigid"]["fsmc"]
+    lines += [
+        "## 1. Section V on the rigid (slow) model: SMC and fuzzy SMC", "",
+        "Settings: reference 2 sin(2 pi t) rad; disturbance E(t) = 20 sin(t) rad/s^2 entering "
+        "as an acceleration-level lumped uncertainty (eqs. 28-29); lambda = 70; sample time "
+        "1 ms, zero-order hold; rigid plant of eq. 22 (M_s = I_0 + N^2 J_M = "
+        f"{model.slow_inertia:.4f} kg m^2). Errors after a 1 s settling window.", "",
+        "* SMC (eq. 26): switching gain rho_hat = |E| + xi = 20 + 2 = 22, pure sgn(s).",
+        "* Fuzzy SMC: paper's 9 rules, triangular sets, additive reading "
+        "-rho sgn(s) + k_u Delta_rho with rho = 2, defuzzification by eq. 25 (weighted average "
+        "of the set centres), min t-norm. Scaling gains from `FuzzySMC.design_gains`: "
+        f"k_u = {fsmc._cp[8]:.4g} (rule R2 covers |E| + xi), k_s = {fsmc._cp[6]:.4g} (deadbeat "
+        f"small-signal gain 1/Ts), k_ds = {fsmc._cp[7]:.4g} (universe edge at the largest ds). "
+        "Predicted steady bound (|E| - rho) Ts / lambda = "
+        f"{np.degrees((20 - 2) * 1e-3 / 70):.4f} deg.", "",
+        "| controller | max abs e [deg] | RMS e [deg] | max abs tau [N m] | torque TV [N m/s] |",
+        "|---|---|---|---|---|",
+        f"| SMC | {_fmt(ms['max_abs_error_deg'])} | {_fmt(ms['rms_error_deg'])} | "
+        f"{_fmt(ms['max_abs_torque_Nm'])} | {_fmt(ms['torque_tv_per_s'])} |",
+        f"| fuzzy SMC | {_fmt(mf['max_abs_error_deg'])} | {_fmt(mf['rms_error_deg'])} | "
+        f"{_fmt(mf['max_abs_torque_Nm'])} | {_fmt(mf['torque_tv_per_s'])} |", "",
+        "Paper: SMC 0.05 deg, fuzzy SMC 0.015 deg, fuzzy torque less chattering.", "",
+        "![Fig 4a](fig4a_smc_tracking.png)", "![Fig 4b](fig4b_fsmc_tracking.png)",
+        "![Fig 4c](fig4c_errors.png)", "![Fig 5](fig5_torque.png)", ""]
+    return model
+
+
+def _lqr_section(lines, metrics, settings):
+    rows = []
+    out = {}
+    for n in (1, 2):
+        model = ArmModel(n_modes=n)
+        sp = SingularPerturbation(model)
+        for form in ("corrected", "paper"):
+            fb = FastFeedback.lqr(model, PAPER["Q"], PAPER["R"], form)
+            eig = fb.closed_loop_eigenvalues("corrected")
+            out[f"n{n}_{form}"] = {"gain_scaled": fb.gain_scaled.tolist(),
+                                   "closed_loop_eig_corrected": [str(e) for e in eig]}
+            rows.append((n, f"LQR on {form} A_f", fb.gain_scaled, eig))
+        pg = FastFeedback.from_gain(model, "paper")
+        eig = pg.closed_loop_eigenvalues("corrected")
+        out[f"n{n}_paper_gain"] = {"gain_scaled": pg.gain_scaled.tolist(),
+                                   "closed_loop_eig_corrected": [str(e) for e in eig]}
+        rows.append((n, "paper K_opt", pg.gain_scaled, eig))
+        if n == 1:
+            head = (f"k_c = {sp.k_c:.2f}, mu = {sp.mu:.4e}, epsilon = {sp.epsilon:.4f}, "
+                    f"H11 = {sp.H[0, 0]:.1f}.")
+    metrics["lqr"] = {"paper_gain": list(PAPER_FAST_GAIN),
+                      "computed_gain_corrected": out["n1_corrected"]["gain_scaled"],
+                      "computed_gain_literal": out["n1_paper"]["gain_scaled"],
+                      "Q": PAPER["Q"], "R": PAPER["R"], "details": out}
+    settings["lqr"] = {"Q": PAPER["Q"], "R": PAPER["R"],
+                       "states": "scaled fast states (k_c q~, eps k_c dq, k_c delta~, "
+                                 "eps k_c ddelta), fast time"}
+    lines += ["## 2. Fast subsystem LQR (Q = diag(100, 10, 10, 10), R = 100)", "", head, "",
+              "Gains act on the scaled fast states in fast time. For n = 2 the 4 weights are "
+              "applied per kind (modal displacement, modal rate, deflection, rate). "
+              "Eigenvalues are of the corrected fast model (rad per unit fast time; multiply "
+              "by 1/epsilon for rad/s).", "",
+              "| n | gain | K | slowest / fastest closed-loop eigenvalue |", "|---|---|---|---|"]
+    for n, name, k, eig in rows:
+        eig = sorted(eig, key=abs)
+        lines.append(f"| {n} | {name} | {np.array2string(k, precision=4, separator=', ')} | "
+                     f"{eig[0]:.3g} / {eig[-1]:.3g} |")
+    lines += ["", "The paper's K_opt is not reproduced by any consistent reading of Table I "
+              "(`docs/paper-notes.md`); it does stabilise the corrected fast model.", ""]
+
+
+def _flexible_section(out, dur, lines, metrics, settings):
+    model = ArmModel(n_modes=PAPER["n_modes"])
+    ref = Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"])
+    dist = Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"])
+    slow = FuzzySMC.design(model, ref, lam=PAPER["lambda"], rho=PAPER["rho"],
+                           sample_time=PAPER["sample_time"])
+    fast = FastFeedback.lqr(model, PAPER["Q"], PAPER["R"], "corrected")
+    res = simulate(FlexiblePlant(model), Composite(slow, fast), dur, dist)
+    m = run_metrics(res, 1.0)
+    metrics["flexible_paper_design"] = m
+    settings["flexible_paper_design"] = {"controller": Composite(slow, fast).settings(),
+                                         "plant": "flexible", "n_modes": model.n_modes,
+                                         "nonlinearity": model.nonlinearity}
+    if res.t.size > 1:
+        plot_run(res, out / "flexible_paper_design.png", "paper composite design, full plant")
+    free = model.chain_frequencies()
+    locked = model.chain_frequencies(motor_locked=True)
+    lines += ["## 3. The paper's composite design on the full flexible plant", "",
+              f"Full nonlinear plant ('{model.nonlinearity}' model, eq. 6), n = 2, same reference "
+              "and disturbance (acceleration entry, matched through the motor torque), fuzzy SMC "
+              "with lambda = 70 plus the LQR fast gain from the paper's Q and R.", "",
+              f"Result: **{m['status']}** - {m['message']}.", "",
+              "Time-scale separation: the slow loop's bandwidth lambda = 70 rad/s and the "
+              "deadbeat sliding gain 1/Ts = 1000 rad/s lie above the first flexible "
+              f"frequencies ({free[0]:.1f} rad/s free chain, {locked[0]:.1f} rad/s motor locked); "
+              "the singular-perturbation premise (slow << fast) fails. The continuous-time LQR "
+              f"gain also acts on the gear mode ({free[-1]:.0f} rad/s), above the Nyquist "
+              f"frequency of the 1 ms controller ({np.pi / PAPER['sample_time']:.0f} rad/s).", ""]
+    if res.t.size > 1:
+        lines += ["![paper design](flexible_paper_design.png)", ""]
+
+
+def _rest_to_rest_section(out, lines, metrics, settings):
+    """Preliminary: composite vs slow-only on a 1 rad / 1 s quintic move (no disturbance)."""
+    model = ArmModel(n_modes=PAPER["n_modes"])
+    ref = Quintic(0.0, 1.0, 0.0, 1.0)
+    lam = 7.0
+    slow = SMC(model, ref, lam, 5.0, boundary_layer=0.5)
+    fast = FastFeedback.dlqr(model, PAPER["sample_time"], PAPER["Q"], 1e4)
+    rows = {}
+    for key, c in (("composite", Composite(slow, fast)), ("slow_only", Composite(slow, None))):
+        res = simulate(FlexiblePlant(model), c, 4.0)
+        m = run_metrics(res, 1.0, ref)
+        r2r = m.get("rest_to_rest", {})
+        rows[key] = {**r2r, "status": m["status"], "message": m["message"],
+                     "max_abs_tip_mm": m.get("max_abs_tip_mm")}
+        settings.setdefault("rest_to_rest", {})[key] = c.settings()
+        if res.t.size > 1:
+            plot_run(res, out / f"rest_to_rest_{key}.png", f"rest-to-rest, {key}")
+    metrics["rest_to_rest"] = rows
+    c, s = rows["composite"], rows["slow_only"]
+    db = None
+    if c.get("residual_tip_mm") and s.get("residual_tip_mm"):
+        db = 20 * np.log10(s["residual_tip_mm"] / c["residual_tip_mm"])
+    metrics["rest_to_rest"]["reduction_dB"] = db
+    lines += ["## 4. Rest-to-rest move on the full plant (preliminary design)", "",
+              "1 rad in 1 s (quintic), no disturbance, 4 s run; window from 0.5 s after the "
+              f"move to the end. Slow law: SMC, lambda = {lam:g}, boundary layer 0.5; fast: "
+              "discrete-time LQR (R = 1e4) on the ZOH fast model. This design is a first "
+              "attempt, not yet the documented re-tuned design.", "",
+              "| controller | residual tip [mm] | hub error [deg] | settling [s] |",
+              "|---|---|---|---|",
+              f"| composite | {_fmt(c.get('residual_tip_mm'))} | {_fmt(c.get('hub_error_deg'))} | "
+              f"{c.get('settling_time_s')} |",
+              f"| slow only | {_fmt(s.get('residual_tip_mm'))} | {_fmt(s.get('hub_error_deg'))} | "
+              f"{s.get('settling_time_s')} |", "",
+              f"Reduction: {_fmt(db, '.1f')} dB.", "",
+              "![composite](rest_to_rest_composite.png)", "![slow](rest_to_rest_slow_only.png)",
+              ""]
+
+
+def reproduce(out: Path, quick: bool = False) -> dict:
+    """Run everything and write report.md, metrics.json, settings.toml and figures to out."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dur = 2.0 if quick else 5.0
+    lines = ["# flexarm: reproduction of Jia et al., section V", "",
+             "Computed by `flexarm reproduce` from the settings written beside each result "
+             "(`settings.toml`); nothing is fitted to the paper's numbers. Table I with the "
+             "density corrected to 2700 kg/m^3.", ""]
+    metrics: dict = {}
+    settings: dict = {"paper": dict(PAPER), "duration_s": dur}
+    model = _rigid_section(out, dur, lines, metrics, settings)
+    plot_modes(model.modes, out / "fig6_modes.png", title="Fig. 6: the first assumed modes")
+    lines += ["## Fig. 6: the first assumed modes", "",
+              f"beta L = {', '.join(f'{v:.5f}' for v in model.modes.beta_L)}; omega = "
+              f"{', '.join(f'{v:.2f}' for v in model.modes.omega)} rad/s.", "",
+              "![Fig 6](fig6_modes.png)", ""]
+    _lqr_section(lines, metrics, settings)
+    _flexible_section(out, dur, lines, metrics, settings)
+    metrics["flexible_retuned"] = {"status": "not_yet_designed", "max_abs_error_deg": None}
+    lines += ["## Re-tuned composite design on the full plant", "",
+              "Not yet available: see the open issue. Reported as null in metrics.json.", ""]
+    _rest_to_rest_section(out, lines, metrics, settings)
+    metrics["elapsed_s"] = time.perf_counter() - t0
+    write_json(out / "metrics.json", metrics)
+    write_text(out / "settings.toml", dumps_toml(_clean(settings)) + "\n")
+    write_text(out / "report.md", "\n".join(lines) + "\n")
+    print(f"report written to {out / 'report.md'} ({metrics['elapsed_s']:.1f} s)")
+    r = metrics["rigid"]
+    print(f"  rigid SMC  max|e| = {_fmt(r['smc']['max_abs_error_deg'])} deg, "
+          f"fuzzy SMC max|e| = {_fmt(r['fsmc']['max_abs_error_deg'])} deg")
+    return metrics
+
+
+def _clean(d):
+    if isinstance(d, dict):
+        return {k: _clean(v) for k, v in d.items() if v is not None}
+    if isinstance(d, list | tuple):
+        return [_clean(v) for v in d]
+    if isinstance(d, np.generic):
+        return d.item()
+    return d

@@ -1,0 +1,380 @@
+"""Scenario files: TOML settings -> plant, controller, disturbance, simulation objects.
+
+Every table and key is checked; an unknown key, a wrong type or a value out of range is a
+:class:`ConfigError` naming the dotted key.  :func:`resolve` fills in every default, and
+the resolved settings are what ``settings.toml`` records next to each output.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import (SMC, Composite, ComputedTorque, FastFeedback, FuzzySMC, OpenLoop,
+                          PD)
+from .errors import ConfigError
+from .model import NONLINEARITIES, ArmModel
+from .modes import MAX_MODES
+from .parameters import ArmParameters
+from .references import NoReference, Quintic, Sine, TableReference, read_csv_columns
+from .simulation import (RK4, DISTURBANCE_ENTRIES, Disturbance, FlexiblePlant, Recorder,
+                         RigidPlant, Sensor)
+from .tomlio import load_toml
+
+__all__ = ["Scenario", "load_scenario", "resolve", "build"]
+
+SLOW_TYPES = ("smc", "fsmc", "pd", "computed_torque")
+CONTROLLER_TYPES = ("openloop",) + SLOW_TYPES + ("composite",)
+
+# --- schema: key -> (kind, default, low, high); kind in num, int, str, bool, list, any ----
+_NUM = "num"
+_INT = "int"
+_STR = "str"
+_BOOL = "bool"
+_LIST = "list"
+
+MODEL_KEYS = {"n_modes": (_INT, 2, 1, MAX_MODES),
+              "nonlinearity": (_STR, "paper", NONLINEARITIES, None)}
+SIM_KEYS = {
+    "plant": (_STR, "flexible", ("flexible", "rigid"), None),
+    "duration": (_NUM, 5.0, 0.0, 1e5),
+    "record_rate": (_NUM, 1000.0, 0.0, 1e7),
+    "omega_h": (_NUM, 0.25, 0.0, 2.0),
+    "theta_J0": (_NUM, 0.0, -1e4, 1e4),
+    "dtheta_J0": (_NUM, 0.0, -1e4, 1e4),
+    "theta_M0": (_NUM, None, -1e6, 1e6),
+    "dtheta_M0": (_NUM, None, -1e6, 1e6),
+    "q0": (_LIST, [], None, None),
+    "dq0": (_LIST, [], None, None),
+    "quantization": (_LIST, [0.0, 0.0], None, None),
+    "noise_std": (_NUM, 0.0, 0.0, 1e3),
+    "seed": (_INT, 0, 0, 2**63 - 1),
+}
+REF_KEYS = {
+    "type": (_STR, "none", ("none", "sine", "quintic", "csv"), None),
+    "amplitude": (_NUM, 2.0, -1e4, 1e4),
+    "frequency": (_NUM, 1.0, 0.0, 1e4),
+    "phase": (_NUM, 0.0, -1e4, 1e4),
+    "offset": (_NUM, 0.0, -1e4, 1e4),
+    "start": (_NUM, 0.0, -1e4, 1e4),
+    "end": (_NUM, 1.0, -1e4, 1e4),
+    "t0": (_NUM, 0.0, 0.0, 1e5),
+    "move_duration": (_NUM, 1.0, 0.0, 1e5),
+    "file": (_STR, "", None, None),
+}
+REF_USED = {"none": (), "sine": ("amplitude", "frequency", "phase", "offset"),
+            "quintic": ("start", "end", "t0", "move_duration"), "csv": ("file",)}
+DIST_KEYS = {
+    "amplitude": (_NUM, 0.0, -1e6, 1e6),
+    "frequency": (_NUM, 1.0, 0.0, 1e6),
+    "phase": (_NUM, 0.0, -1e4, 1e4),
+    "offset": (_NUM, 0.0, -1e6, 1e6),
+    "entry": (_STR, "acceleration", tuple(DISTURBANCE_ENTRIES), None),
+}
+COMMON_CTRL = {
+    "type": (_STR, "openloop", CONTROLLER_TYPES, None),
+    "sample_time": (_NUM, 1e-3, 0.0, 10.0),
+    "torque_limit": (_NUM, 0.0, 0.0, 1e6),
+}
+SLOW_KEYS = {
+    "smc": {"lambda": (_NUM, 70.0, 0.0, 1e6), "gain": (_NUM, 22.0, 0.0, 1e8),
+            "boundary_layer": (_NUM, 0.0, 0.0, 1e6)},
+    "fsmc": {"lambda": (_NUM, 70.0, 0.0, 1e6), "rho": (_NUM, 2.0, 0.0, 1e8),
+             "disturbance_bound": (_NUM, 20.0, 0.0, 1e8), "xi": (_NUM, 2.0, 0.0, 1e8),
+             "input_gain_s": (_NUM, None, 0.0, 1e12), "input_gain_ds": (_NUM, None, 0.0, 1e12),
+             "output_gain": (_NUM, None, 0.0, 1e12),
+             "defuzzification": (_STR, "weighted_average", ("weighted_average", "centroid"), None),
+             "interpretation": (_STR, "additive", ("additive", "adaptive"), None),
+             "tnorm": (_STR, "min", ("min", "product"), None),
+             "adaptation_rate": (_NUM, 100.0, 0.0, 1e12), "rho_min": (_NUM, 0.0, 0.0, 1e8),
+             "rho_max": (_NUM, 100.0, 0.0, 1e8), "boundary_layer": (_NUM, 0.0, 0.0, 1e6)},
+    "pd": {"kp": (_NUM, 10.0, 0.0, 1e12), "kd": (_NUM, 1.0, 0.0, 1e12),
+           "feedforward": (_BOOL, False, None, None)},
+    "computed_torque": {"kp": (_NUM, 400.0, 0.0, 1e12), "kd": (_NUM, 40.0, 0.0, 1e12)},
+    "openloop": {"torque_file": (_STR, "", None, None)},
+}
+FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0, 10.0], None, None),
+             "R": (_NUM, 100.0, 0.0, 1e12), "form": (_STR, "corrected", ("corrected", "paper"), None)}
+METRIC_KEYS = {"settle_time": (_NUM, 1.0, 0.0, 1e5),
+               "residual_delay": (_NUM, 0.5, 0.0, 1e5),
+               "settling_band": (_NUM, 0.02, 0.0, 1.0)}
+TOP_KEYS = ("arm", "model", "controller", "reference", "disturbance", "simulation", "metrics",
+            "title", "description")
+
+
+def _check(key, value, spec):
+    kind, _default, lo, hi = spec
+    if kind == _NUM:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key} = {value!r} is not a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} = {value} is not finite")
+        if lo is not None and not (lo <= value <= hi):
+            raise ConfigError(f"{key} = {value:g} is out of range: allowed {lo:g} to {hi:g}")
+        return value
+    if kind == _INT:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} = {value!r} is not a whole number; allowed {lo} to {hi}")
+        if not lo <= value <= hi:
+            raise ConfigError(f"{key} = {value} is out of range: allowed {lo} to {hi}")
+        return value
+    if kind == _STR:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} = {value!r} is not a string")
+        if lo is not None and value not in lo:
+            raise ConfigError(f"{key} = {value!r} is not allowed; choose one of " + ", ".join(lo))
+        return value
+    if kind == _BOOL:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} = {value!r} is not true or false")
+        return value
+    if kind == _LIST:
+        vals = value if isinstance(value, list) else [value]
+        out = []
+        for i, v in enumerate(vals):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"{key}[{i}] = {v!r} is not a finite number")
+            out.append(float(v))
+        return out
+    return value
+
+
+def _table(data, name, keys, required=False):
+    if name is None:
+        tab = data
+        name = ""
+    else:
+        tab = data.get(name.split(".")[-1], {}) if isinstance(data, dict) else {}
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{name} must be a table")
+    out = {}
+    for k, v in tab.items():
+        if k not in keys:
+            raise ConfigError(f"{name}.{k} is not a known setting; known: " + ", ".join(keys))
+        out[k] = _check(f"{name}.{k}", v, keys[k])
+    for k, spec in keys.items():
+        out.setdefault(k, copy.deepcopy(spec[1]))
+    return out
+
+
+def resolve(raw: dict, base_dir: Path | None = None) -> dict:
+    """Validate a scenario dict and fill in every default (the content of settings.toml)."""
+    if not isinstance(raw, dict):
+        raise ConfigError("the scenario must be a TOML table")
+    for k in raw:
+        if k not in TOP_KEYS:
+            raise ConfigError(f"{k} is not a known scenario table; known: " + ", ".join(TOP_KEYS))
+    base_dir = Path(".") if base_dir is None else Path(base_dir)
+    out: dict = {}
+    for k in ("title", "description"):
+        if k in raw:
+            out[k] = _check(k, raw[k], (_STR, "", None, None))
+    arm_raw = raw.get("arm", {})
+    params = ArmParameters.from_dict(arm_raw if isinstance(arm_raw, dict) else None)
+    out["arm"] = params.to_dict()
+    out["model"] = _table(raw, "model", MODEL_KEYS)
+    params.damping_ratios(out["model"]["n_modes"])  # list length must match n_modes
+    out["simulation"] = _table(raw, "simulation", SIM_KEYS)
+    out["reference"] = _resolve_reference(raw, base_dir)
+    out["disturbance"] = _table(raw, "disturbance", DIST_KEYS)
+    out["controller"] = _resolve_controller(raw.get("controller", {}), base_dir, out)
+    out["metrics"] = _table(raw, "metrics", METRIC_KEYS)
+    sim = out["simulation"]
+    if sim["duration"] <= 0:
+        raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: must be > 0 (s)")
+    if sim["record_rate"] <= 0:
+        raise ConfigError("simulation.record_rate = 0 is out of range: must be > 0 (Hz)")
+    if sim["omega_h"] <= 0:
+        raise ConfigError("simulation.omega_h = 0 is out of range: must be > 0 and <= 2")
+    N = out["arm"]["gear_ratio"]
+    if sim["theta_M0"] is None:
+        sim["theta_M0"] = N * sim["theta_J0"]
+    if sim["dtheta_M0"] is None:
+        sim["dtheta_M0"] = N * sim["dtheta_J0"]
+    n = out["model"]["n_modes"]
+    for key in ("q0", "dq0"):
+        if sim[key] and len(sim[key]) != n:
+            raise ConfigError(f"simulation.{key} has {len(sim[key])} values; model.n_modes = {n}")
+    if len(sim["quantization"]) not in (1, 2) or min(sim["quantization"]) < 0:
+        raise ConfigError("simulation.quantization must be one or two values >= 0 (rad)")
+    return out
+
+
+def _resolve_reference(raw, base_dir):
+    ref = _table(raw, "reference", REF_KEYS)
+    typ = ref["type"]
+    kept = {"type": typ}
+    for k in REF_USED[typ]:
+        kept[k] = ref[k]
+    if typ == "quintic" and kept["move_duration"] <= 0:
+        raise ConfigError("reference.move_duration = 0 is out of range: must be > 0 (s)")
+    if typ == "csv":
+        if not kept["file"]:
+            raise ConfigError("reference.file must name a CSV with columns t, theta")
+        kept["file"] = str((base_dir / kept["file"]).resolve())
+    return kept
+
+
+def _resolve_controller(craw, base_dir, out):
+    if not isinstance(craw, dict):
+        raise ConfigError("controller must be a table")
+    typ = _check("controller.type", craw.get("type", "openloop"), COMMON_CTRL["type"])
+    sub_tables = {"model", "slow", "fast"}
+    if typ == "composite":
+        keys = dict(COMMON_CTRL)
+        keys["slow_type"] = (_STR, "fsmc", SLOW_TYPES, None)
+    else:
+        keys = {**COMMON_CTRL, **SLOW_KEYS[typ]}
+    flat = {k: v for k, v in craw.items() if k not in sub_tables}
+    res = _table({"controller": flat}, "controller", keys)
+    for k in sub_tables:
+        if k in craw and not (k == "model" or typ == "composite"):
+            raise ConfigError(f"controller.{k} is only allowed with controller.type = composite")
+    if typ == "openloop":
+        if not res["torque_file"]:
+            raise ConfigError("controller.torque_file must name a CSV with columns t, tau")
+        res["torque_file"] = str((base_dir / res["torque_file"]).resolve())
+    if typ == "composite":
+        slow_raw = craw.get("slow", {})
+        res["slow"] = _table({"slow": slow_raw}, "controller.slow", SLOW_KEYS[res["slow_type"]])
+        if "fast" in craw and craw["fast"] is False:
+            res["fast"] = {"gain": "none"}
+        else:
+            fast_raw = dict(craw.get("fast", {}))
+            gain = fast_raw.get("gain", "lqr")
+            if isinstance(gain, list):
+                fast_raw["gain"] = "given"
+                res_fast = _table({"fast": fast_raw}, "controller.fast", FAST_KEYS)
+                res_fast["gain"] = _check("controller.fast.gain", gain, (_LIST, [], None, None))
+            else:
+                res_fast = _table({"fast": fast_raw}, "controller.fast", FAST_KEYS)
+                if res_fast["gain"] not in ("lqr", "paper", "none"):
+                    raise ConfigError(f"controller.fast.gain = {res_fast['gain']!r} is not "
+                                      "allowed; choose lqr, paper, none or a list of gains")
+            res["fast"] = res_fast
+    if "model" in craw:
+        m = craw["model"]
+        if not isinstance(m, dict):
+            raise ConfigError("controller.model must be a table of arm parameters")
+        base = dict(out["arm"])
+        for k, v in m.items():
+            if k not in base:
+                raise ConfigError(f"controller.model.{k} is not a known arm parameter; known: "
+                                  + ", ".join(base))
+            base[k] = v
+        res["model"] = ArmParameters.from_dict(base, "controller.model").to_dict()
+    else:
+        res["model"] = dict(out["arm"])
+    return res
+
+
+@dataclass
+class Scenario:
+    """The objects a resolved scenario describes."""
+
+    settings: dict
+    model: ArmModel
+    controller_model: ArmModel
+    plant: object
+    controller: object
+    disturbance: Disturbance
+    integrator: RK4
+    recorder: Recorder
+    sensor: Sensor
+    duration: float
+    x0: np.ndarray
+
+    @property
+    def reference(self):
+        return getattr(self.controller, "reference", NoReference())
+
+
+def _reference(ref):
+    typ = ref["type"]
+    if typ == "sine":
+        return Sine(ref["amplitude"], ref["frequency"], ref["phase"], ref["offset"])
+    if typ == "quintic":
+        return Quintic(ref["start"], ref["end"], ref["t0"], ref["move_duration"])
+    if typ == "csv":
+        return TableReference.from_csv(ref["file"])
+    return NoReference()
+
+
+def _slow(typ, s, model, reference, Ts, limit):
+    if typ == "smc":
+        return SMC(model, reference, s["lambda"], s["gain"], s["boundary_layer"], Ts, limit)
+    if typ == "fsmc":
+        kw = dict(lam=s["lambda"], rho=s["rho"], defuzzification=s["defuzzification"],
+                  interpretation=s["interpretation"], tnorm=s["tnorm"],
+                  adaptation_rate=s["adaptation_rate"], rho_min=s["rho_min"],
+                  rho_max=s["rho_max"], boundary_layer=s["boundary_layer"], sample_time=Ts,
+                  torque_limit=limit)
+        gains = FuzzySMC.design_gains(s["lambda"], s["rho"], s["disturbance_bound"], s["xi"], Ts,
+                                      s["defuzzification"], s["tnorm"])
+        for k in ("input_gain_s", "input_gain_ds", "output_gain"):
+            if s.get(k) is None:
+                s[k] = gains[k]
+            kw[k] = s[k]
+        return FuzzySMC(model, reference, **kw)
+    if typ == "pd":
+        return PD(model, reference, s["kp"], s["kd"], s["feedforward"], Ts, limit)
+    return ComputedTorque(model, reference, s["kp"], s["kd"], Ts, limit)
+
+
+def build(settings: dict) -> Scenario:
+    """Objects from resolved settings (fills the designed fuzzy gains into ``settings``)."""
+    st = settings
+    n = st["model"]["n_modes"]
+    nl = st["model"]["nonlinearity"]
+    model = ArmModel(ArmParameters(**st["arm"]), n, nl)
+    cm_params = ArmParameters(**st["controller"]["model"])
+    cmodel = model if cm_params == model.params else ArmModel(cm_params, n, nl)
+    c = st["controller"]
+    Ts = c["sample_time"]
+    limit = c["torque_limit"] or None
+    reference = _reference(st["reference"])
+    if c["type"] == "openloop":
+        cols = read_csv_columns(c["torque_file"], "controller.torque_file", ("t", "tau"))
+        controller = OpenLoop(cols["t"], cols["tau"], cmodel, Ts, limit)
+    elif c["type"] == "composite":
+        slow = _slow(c["slow_type"], c["slow"], cmodel, reference, Ts, None)
+        f = c["fast"]
+        if f["gain"] == "none":
+            fast = None
+        elif f["gain"] == "lqr":
+            fast = FastFeedback.lqr(cmodel, f["Q"], f["R"], f["form"])
+        else:
+            fast = FastFeedback.from_gain(cmodel, f["gain"])
+        controller = Composite(slow, fast, limit)
+    else:
+        controller = _slow(c["type"], c, cmodel, reference, Ts, limit)
+    sim = st["simulation"]
+    plant = RigidPlant(model) if sim["plant"] == "rigid" else FlexiblePlant(model)
+    d = st["disturbance"]
+    disturbance = Disturbance(d["amplitude"], d["frequency"], d["phase"], d["offset"], d["entry"])
+    x0 = model.rest_state(sim["theta_J0"])
+    lay = model.layout
+    x0[lay.dtheta_J] = sim["dtheta_J0"]
+    x0[0] = sim["theta_M0"]
+    x0[lay.dtheta_M] = sim["dtheta_M0"]
+    if sim["q0"]:
+        x0[lay.q] = sim["q0"]
+    if sim["dq0"]:
+        x0[lay.dq] = sim["dq0"]
+    quant = sim["quantization"]
+    sensor = Sensor(tuple(quant) if len(quant) == 2 else (quant[0], quant[0]),
+                    sim["noise_std"], sim["seed"])
+    return Scenario(st, model, cmodel, plant, controller, disturbance, RK4(sim["omega_h"]),
+                    Recorder(sim["record_rate"]), sensor, sim["duration"], x0)
+
+
+def load_scenario(path) -> Scenario:
+    """Read, validate and build a scenario TOML file (relative paths from its folder)."""
+    path = Path(path)
+    raw = load_toml(path)
+    return build(resolve(raw, path.parent))
