@@ -1,0 +1,116 @@
+"""The command line: outputs, one-line errors with exit code 2, the reproduce job."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flexarm.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = ROOT / "scenarios"
+
+
+def run_cli(*args):
+    p = subprocess.run([sys.executable, "-m", "flexarm.cli", *args], capture_output=True,
+                       text=True, cwd=ROOT, timeout=600)
+    return p.returncode, p.stdout, p.stderr
+
+
+def test_modes_json(capsys):
+    assert main(["modes", "--json", "--n-modes", "3"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["clamped"]["beta_L"][0] == pytest.approx(1.27960, abs=1e-5)
+    free = data["chain_free"]["omega_rad_s"]
+    assert len(free) == 4 and free == sorted(free) and free[0] > 0  # rigid mode left out
+    assert len(data["chain_motor_locked"]["omega_rad_s"]) == 4
+    assert data["clamped"]["freq_hz"][0] == pytest.approx(data["clamped"]["omega_rad_s"][0]
+                                                          / (2 * 3.141592653589793))
+
+
+def test_modes_table_and_plot(tmp_path, capsys):
+    png = tmp_path / "modes.png"
+    assert main(["modes", "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "1.27960" in out and "motor locked" in out
+    assert png.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("text,key", [
+    ("[arm]\ntip_mass = -1\n", "arm.tip_mass"),
+    ("[arm]\nlenght = 1.0\n", "arm.lenght"),
+    ("[model]\nn_modes = 0\n", "model.n_modes"),
+    ("[model]\nnonlinearity = 'exact'\n", "model.nonlinearity"),
+    ("[arm]\nmodal_damping = [0.01, 0.02, 0.03]\n", "arm.modal_damping"),
+    ("[simulation]\nduration = -1.0\n", "simulation.duration"),
+    ("[controller]\ntype = 'smc'\nlambda = -3.0\n", "controller.lambda"),
+    ("[disturbance]\nentry = 'wrist'\n", "disturbance.entry"),
+    ("[controller]\ntype = 'openloop'\ntorque_file = 'missing.csv'\n", "controller.torque_file"),
+    ("[arm]\ndensity = nan\n", "arm.density"),
+])
+def test_bad_config_one_line_error(tmp_path, text, key):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    rc, so, se = run_cli("simulate", str(f), "--out", str(out))
+    assert rc == 2
+    lines = se.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in se, se
+    assert key in lines[0]
+    assert not out.exists()  # nothing written on refusal
+
+
+def test_bad_config_keeps_previous_output(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"old": 1}')
+    f = tmp_path / "bad.toml"
+    f.write_text("[arm]\ngear_ratio = 0\n")
+    rc, _, se = run_cli("simulate", str(f), "--out", str(out))
+    assert rc == 2 and "arm.gear_ratio" in se
+    assert json.loads((out / "metrics.json").read_text()) == {"old": 1}
+
+
+def test_simulate_openloop_writes_outputs(tmp_path):
+    out = tmp_path / "run"
+    assert main(["simulate", str(SCEN / "openloop_bangbang.toml"), "--out", str(out)]) == 0
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[:12] == ["t", "theta_M", "theta_J", "dtheta_M", "dtheta_J", "q_1", "q_2",
+                           "u_tip", "root_strain", "tau_M", "dq_1", "dq_2"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "ok" and metrics["max_abs_torque_Nm"] == pytest.approx(0.05)
+    settings = (out / "settings.toml").read_text()
+    assert 'nonlinearity = "paper"' in settings and "gear_stiffness = 7500.0" in settings
+    assert (out / "plot.png").stat().st_size > 1000
+    import tomllib
+
+    st = tomllib.loads(settings)  # the resolved settings are valid TOML again
+    assert st["simulation"]["record_rate"] == 1000.0
+    lines = (out / "timeseries.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2001  # 2 s at 1 kHz, both ends
+
+
+def test_divergence_reports_time_and_state(tmp_path):
+    out = tmp_path / "run"
+    rc = main(["simulate", str(SCEN / "paper_flexible_composite.toml"), "--out", str(out)])
+    assert rc == 1
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "diverged" and "diverged at t =" in m["message"]
+    assert m["max_abs_error_deg"] is None
+
+
+def test_reproduce_quick_keys(tmp_path):
+    out = tmp_path / "res"
+    assert main(["reproduce", "--out", str(out), "--quick"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("rigid.smc.max_abs_error_deg", "rigid.smc.torque_tv_per_s",
+                "rigid.fsmc.max_abs_error_deg", "rigid.fsmc.torque_tv_per_s",
+                "flexible_paper_design.status", "lqr.paper_gain", "lqr.computed_gain_corrected",
+                "rest_to_rest.composite.residual_tip_mm", "rest_to_rest.slow_only.residual_tip_mm"):
+        node = m
+        for part in key.split("."):
+            assert part in node, key
+            node = node[part]
+    assert (out / "report.md").read_text().count("![") >= 5
