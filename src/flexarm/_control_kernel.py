@@ -58,7 +58,8 @@ def fuzzy_output(sn, dsn, defuzz, tnorm, grid, rules, centres, half_width):
     ``defuzz`` 0: weighted average of the output-set centres by rule strength (the
     paper's eq. 25 read literally); 1: centroid (centre of area) of the max-aggregated,
     strength-clipped output sets, on the sampled universe ``grid``, integrated exactly
-    for the piecewise-linear interpolant (as scikit-fuzzy does).  ``tnorm`` 0 = min.
+    for the piecewise-linear interpolant (as ``skfuzzy.defuzz(..., 'centroid')`` does on the
+    same grid).  ``tnorm`` 0 = min.
     """
     ms = np.empty(3)
     md = np.empty(3)

@@ -4,9 +4,10 @@ The controller runs every ``sample_time`` on the measured state and its torque i
 (zero-order hold) while the plant is integrated with fixed-step RK4.  The step is derived
 from the fastest mode of the plant: ``n_sub = ceil(Ts * omega_max / omega_h)`` substeps per
 sample, with ``omega_h = 0.25`` by default.  At that step RK4 damps the top (gear) mode by
-about ``(omega h)^6 / 144`` per step and is accurate to about 1e-7 of peak on the joint
-angle and tip deflection (``tests/test_integrator.py`` checks it against DOP853 at
-rtol 1e-10).
+about ``(omega h)^6 / 144`` per step.  Against DOP853 at rtol 1e-10
+(``tests/test_integrator.py``) it is accurate to about 1e-8 of peak on the joint angle and
+tip deflection in open loop, and 3e-5 with a stiff fast feedback in the loop (halving
+omega_h cuts that by 16 or more).
 """
 
 from __future__ import annotations
