@@ -1,4 +1,4 @@
-"""The ``flexarm`` command line: modes, simulate, reproduce.
+"""The ``flexarm`` command line: modes, simulate, sweep, reproduce.
 
 Bad input is reported as one line ``flexarm: error: ...`` on stderr with exit code 2.
 """
@@ -9,6 +9,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from .errors import FlexarmError
 
@@ -35,6 +37,8 @@ def _arm_from(args):
         n, nl, params = 2, "paper", ArmParameters()
     if args.n_modes is not None:
         n = args.n_modes
+    if getattr(args, "nonlinearity", None):
+        nl = args.nonlinearity
     return params, n, nl
 
 
@@ -56,6 +60,14 @@ def cmd_modes(args) -> int:
         from .plotting import plot_modes
 
         plot_modes(modes, args.plot)
+    speeds = _hub_speeds(args)
+    if speeds:
+        data["hub_speed"] = _campbell_data(params, n, speeds)
+    if args.campbell:
+        from .plotting import plot_campbell
+
+        plot_campbell(_campbell_data(params, n, np.linspace(0.0, max(speeds or [30.0]), 61)),
+                      args.campbell)
     if args.json:
         json.dump(data, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -76,9 +88,45 @@ def cmd_modes(args) -> int:
         a = f"{free[i]:>14.3f}" if i < len(free) else " " * 14
         b = f"{locked[i]:>14.3f}" if i < len(locked) else " " * 14
         print(f"{i + 1:>4} {a} {b}")
+    if speeds:
+        print("\nFree-chain flexible frequencies at steady hub speed (rad/s):")
+        for nl_name, rows in data["hub_speed"]["models"].items():
+            for w, freqs in zip(speeds, rows, strict=True):
+                txt = ", ".join(f"{f:.3f}" for f in freqs[:3])
+                print(f"  {nl_name:>22} at {w:g} rad/s: {txt}")
     if args.plot:
         print(f"\nmode shapes written to {args.plot}")
+    if args.campbell:
+        print(f"Campbell diagram written to {args.campbell}")
     return 0
+
+
+def _hub_speeds(args):
+    if not args.hub_speed:
+        return []
+    out = []
+    for part in args.hub_speed.split(","):
+        try:
+            v = float(part)
+        except ValueError:
+            raise FlexarmError(f"--hub-speed = {args.hub_speed!r}: give comma-separated "
+                               "numbers in rad/s, e.g. 0,10,20") from None
+        if not np.isfinite(v) or abs(v) > 1e4:
+            raise FlexarmError(f"--hub-speed value {part!r} is out of range: allowed "
+                               "-1e4 to 1e4 rad/s")
+        out.append(v)
+    return out
+
+
+def _campbell_data(params, n, speeds):
+    """First chain frequencies against steady hub speed for every nonlinearity option."""
+    from .model import NONLINEARITIES, ArmModel
+
+    models = {}
+    for nl in NONLINEARITIES:
+        m = ArmModel(params, n, nl)
+        models[nl] = [m.chain_frequencies(hub_speed=float(w)).tolist() for w in speeds]
+    return {"speeds_rad_s": [float(w) for w in speeds], "models": models}
 
 
 def cmd_simulate(args) -> int:
@@ -111,6 +159,18 @@ def cmd_simulate(args) -> int:
     return 0 if res.success else 1
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import plan_sweep, run_sweep
+
+    plan = plan_sweep(args.scenario, args.vary, args.sample, args.samples, args.seed)
+    out = run_sweep(plan, Path(args.out), args.workers, args.scheduler, args.resume)
+    counts = ", ".join(f"{out.counts.get(s, 0)} {s}" for s in ("ok", "diverged", "error"))
+    print(f"{out.n_points} points ({counts}); {out.ran} run now on {out.backend} workers "
+          f"in {out.elapsed_s:.1f} s")
+    print(f"results written to {args.out} (summary.md, results.sqlite, results.csv)")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
@@ -130,11 +190,33 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--n-modes", type=int, help="number of modes (default 2 or the config's)")
     m.add_argument("--json", action="store_true", help="print JSON to stdout")
     m.add_argument("--plot", help="write the mode shapes (paper Fig. 6) to this PNG")
+    m.add_argument("--nonlinearity", help="kinetic-energy model of the config (default paper)")
+    m.add_argument("--hub-speed", help="comma-separated steady hub speeds (rad/s) at which to "
+                   "list the chain frequencies of every model option")
+    m.add_argument("--campbell", help="write a Campbell diagram (frequencies vs hub speed, "
+                   "each model option) to this PNG")
     m.set_defaults(func=cmd_modes)
     s = sub.add_parser("simulate", help="run a scenario TOML")
     s.add_argument("scenario")
     s.add_argument("--out", required=True, help="output folder")
     s.set_defaults(func=cmd_simulate)
+    w = sub.add_parser("sweep", help="run a scenario over a grid or Monte Carlo sample of "
+                       "settings (robustness)")
+    w.add_argument("scenario")
+    w.add_argument("--out", required=True, help="output folder (results.sqlite, summary.md)")
+    w.add_argument("--vary", action="append", default=[], metavar="KEY=LO:HI:N",
+                   help="grid over a dotted scenario key, e.g. arm.tip_mass=0.1:0.3:5")
+    w.add_argument("--sample", action="append", default=[], metavar="KEY=DIST",
+                   help="Monte Carlo: KEY=uniform(LO,HI) or KEY=normal(MU,SIGMA)")
+    w.add_argument("--samples", type=int, help="Monte Carlo draws (default 100)")
+    w.add_argument("--seed", type=int, help="random seed of the draws (default 0)")
+    w.add_argument("--workers", type=int, help="local worker processes (default: one per "
+                   "CPU; 0 runs in this process)")
+    w.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on the Dask cluster of this scheduler (tcp://host:8786)")
+    w.add_argument("--resume", action="store_true",
+                   help="continue the sweep in --out, running only the missing points")
+    w.set_defaults(func=cmd_sweep)
     r = sub.add_parser("reproduce", help="reproduce the paper's section V into a folder")
     r.add_argument("--out", default="results")
     r.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")

@@ -10,7 +10,7 @@ import numpy as np  # noqa: E402
 
 from .simulation import SimulationResult  # noqa: E402
 
-__all__ = ["plot_run", "plot_modes", "plot_compare", "save"]
+__all__ = ["plot_run", "plot_modes", "plot_compare", "plot_campbell", "save"]
 
 
 def save(fig, path) -> None:
@@ -87,5 +87,25 @@ def plot_compare(series, path, ylabel: str, title: str = "", xlabel: str = "t [s
         ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def plot_campbell(data, path) -> None:
+    """Chain frequencies against steady hub speed for each model option."""
+    w = np.asarray(data["speeds_rad_s"])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    styles = ["-", "--", ":", "-."]
+    for k, (name, rows) in enumerate(data["models"].items()):
+        f = np.asarray(rows)
+        for j in range(min(2, f.shape[1])):
+            ax.plot(w, f[:, j], styles[k % 4], color=f"C{j}",
+                    label=f"{name}, mode {j + 1}" if j == 0 or k == 0 else None)
+    ax.plot(w, w, color="0.6", lw=0.8, label="1x hub speed")
+    ax.set_xlabel("hub speed [rad/s]")
+    ax.set_ylabel("chain frequency [rad/s]")
+    ax.set_title("Campbell diagram: free-chain flexible modes at steady spin")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
     fig.tight_layout()
     save(fig, path)
