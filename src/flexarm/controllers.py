@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _control_kernel as ck
+from ._loop_kernel import reference_value
 from .errors import ConfigError, DesignError
 from .model import ArmModel
 from .perturbation import SingularPerturbation
@@ -86,6 +87,7 @@ class _Compiled(Controller):
         self._aq = np.zeros(model.n_modes)
         self._ctab = np.zeros((0, 2))
         self._grid = np.linspace(-ck.OUT_UNIVERSE, ck.OUT_UNIVERSE, _GRID_POINTS)
+        self._ref_kernel = None
 
     def reset(self) -> None:
         self._cs[:] = 0.0
@@ -96,11 +98,15 @@ class _Compiled(Controller):
         return self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid
 
     def step(self, t: float, y) -> float:
-        y = np.asarray(y, dtype=float)
-        r, dr, ddr = (float(v) for v in self.reference(float(t)))
-        return float(ck.control_step(float(t), y, r, dr, ddr, self._cp, self._cs, self._kf,
-                                     self._aq, self._ctab, self._grid, ck.RULES,
-                                     ck.OUT_CENTRES, ck.OUT_HALF_WIDTH))
+        if self._ref_kernel is None:
+            self._ref_kernel = self.reference.kernel()
+            self._ref_buf = np.empty(3)
+        rp, rtab = self._ref_kernel
+        buf = self._ref_buf
+        reference_value(float(t), rp, rtab, buf)
+        return ck.control_step(float(t), np.asarray(y, dtype=float), buf[0], buf[1], buf[2],
+                               self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid,
+                               ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
 
     @property
     def last_torque(self) -> float:
