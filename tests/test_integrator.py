@@ -37,7 +37,9 @@ from flexarm import (
 )
 from flexarm import _plant_kernel as pk
 
-MODEL = ArmModel(n_modes=2)
+# the measured numbers above are for the paper's model; the composite loop chatters (sgn)
+# and its sensitivity to the integration error depends on the trajectory
+MODEL = ArmModel(n_modes=2, nonlinearity="paper")
 PLANT = FlexiblePlant(MODEL)
 
 

@@ -201,25 +201,28 @@ def test_rigid_computed_torque_error_is_the_zoh_lag():
 # --- divergence ---------------------------------------------------------------------------
 def test_paper_smc_diverges_on_the_flexible_plant():
     """lambda = 70, gain 22 on the full two-mode arm at 2 sin(2 pi t): the loop is
-    unstable (NOTES 6); the run stops with status -1 and says when and which state."""
-    ctrl = SMC(MODEL, Sine(), lam=70.0, gain=22.0)
-    res = simulate(FlexiblePlant(MODEL), ctrl, 2.0)
+    unstable (NOTES 6); the run stops with status -1 and says when and which state.
+    On the paper's plant model: with "stiffened" the geometric stiffening keeps the
+    (violently oscillating) beam inside the divergence bounds."""
+    model = ArmModel(n_modes=2, nonlinearity="paper")
+    ctrl = SMC(model, Sine(), lam=70.0, gain=22.0)
+    res = simulate(FlexiblePlant(model), ctrl, 2.0)
     assert res.status == -1 and not res.success
     m = re.search(r"diverged at t = ([0-9.eE+-]+) s: (.+?) = ([0-9.eE+-]+) \(limit", res.message)
     assert m, res.message
     t_bad = float(m.group(1))
     assert 0.0 < t_bad < 2.0
     assert res.t[-1] < t_bad  # records stop at the failing sample
-    assert m.group(2) in MODEL.layout.names() + ["gear deflection delta"]
+    assert m.group(2) in model.layout.names() + ["gear deflection delta"]
     assert "\n" not in res.message
     with pytest.raises(SimulationDiverged) as info:
-        simulate(FlexiblePlant(MODEL), ctrl, 2.0, raise_on_divergence=True)
+        simulate(FlexiblePlant(model), ctrl, 2.0, raise_on_divergence=True)
     assert str(info.value) == res.message
     assert info.value.t == pytest.approx(t_bad, rel=1e-3)
-    assert info.value.state.shape == (MODEL.layout.size,)
+    assert info.value.state.shape == (model.layout.size,)
     np.testing.assert_array_equal(info.value.state, res.info["x_final"])
     # the Python loop reports the same
-    py = simulate(FlexiblePlant(MODEL), ctrl, 2.0, force_python=True)
+    py = simulate(FlexiblePlant(model), ctrl, 2.0, force_python=True)
     assert py.status == -1 and py.message == res.message
 
 

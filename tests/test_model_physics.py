@@ -135,7 +135,7 @@ def _stiffened_margin(m):
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(1, 4), u=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4))
 def test_mass_matrix_stiffened_small_deflection(n, u):
-    """'stiffened' is SPD for small deflections.
+    """'stiffened_second_order' is SPD for small deflections.
 
     The brief suggested |q_i| <= 0.01; that is NOT small enough: for Table I, n = 2,
     q = (0, 0.01) already makes M indefinite (q^T (G - M_u) q = 1.4e-3 > I0 - h.h =
@@ -144,7 +144,7 @@ def test_mass_matrix_stiffened_small_deflection(n, u):
     n = 1..4 (tested here; it shrinks with n because I0 - h.h -> J_J as the modes
     carry more of the link's inertia).  The exact criterion is in the next test.
     """
-    m = _model(TABLE_I, n, "stiffened")
+    m = _model(TABLE_I, n, "stiffened_second_order")
     margin, GM = _stiffened_margin(m)
     r = 0.99 * np.sqrt(margin / np.abs(GM).sum())
     x = np.zeros(m.layout.size)
@@ -158,7 +158,7 @@ def test_mass_matrix_stiffened_small_deflection(n, u):
 def test_mass_matrix_stiffened_loses_definiteness(n, u, scale):
     """Documents the limit of the second-order stiffened model: M is positive definite
     exactly while q^T (G - M_u) q < I0 - h^T h, indefinite beyond."""
-    m = _model(TABLE_I, n, "stiffened")
+    m = _model(TABLE_I, n, "stiffened_second_order")
     margin, GM = _stiffened_margin(m)
     q = np.array(u[:n]) * scale
     x = np.zeros(m.layout.size)
@@ -172,7 +172,7 @@ def test_mass_matrix_stiffened_loses_definiteness(n, u, scale):
 
 def test_stiffened_threshold_table_i():
     """Numbers behind the model docstring, Table I, two modes."""
-    m = _model(TABLE_I, 2, "stiffened")
+    m = _model(TABLE_I, 2, "stiffened_second_order")
     margin, GM = _stiffened_margin(m)
     assert margin == pytest.approx(2.787e-4, rel=1e-3)  # 'about 3e-4 kg m^2'
     # along mode 1 the limit is a ~7.5 cm tip deflection ("roughly 7 cm")
@@ -206,10 +206,11 @@ def _derive(nonlinearity, n=N_SYM):
     """Lagrange's equations from paper eqs. (2), (4), (5), mode shapes kept abstract.
 
     r(x, t) = R(theta_J) (x + u_x, u), u = sum phi_i(x) q_i(t) (eq. 2); u_x is the axial
-    foreshortening -1/2 int_0^x u'^2 for 'stiffened' (zero otherwise).  T is eq. (4) plus
-    the tip's rotary inertia 1/2 J_p (dtheta + du'(L)/dt)^2; V is eq. (5).  The beam
+    foreshortening -1/2 int_0^x u'^2 for both stiffened models (zero otherwise).  T is eq. (4)
+    plus the tip's rotary inertia 1/2 J_p (dtheta + du'(L)/dt)^2; V is eq. (5).  The beam
     integral is taken term by term with the modal integrals left as sympy Integrals.
-    'stiffened' keeps T to second order in (q, dq); 'linear' drops the dtheta^2 u^2 term.
+    'stiffened' keeps T whole, 'stiffened_second_order' to second order in (q, dq);
+    'linear' drops the dtheta^2 u^2 term.
     Dissipation: Rayleigh R = c_J/2 (dtheta_M/N - dtheta_J)^2 + c_M/2 dtheta_M^2
     + sum c_i/2 dq_i^2.  Returns M(Q) and the right side f(Q, V, tau): M a = f.
     """
@@ -233,7 +234,7 @@ def _derive(nonlinearity, n=N_SYM):
     u = sum(phi[i](x) * q[i] for i in range(n))
     uL = sum(pL[i] * q[i] for i in range(n))
     half = sp.Rational(1, 2)
-    if nonlinearity == "stiffened":
+    if nonlinearity in ("stiffened", "stiffened_second_order"):
         ux = -half * sum(S[i, j] * q[i] * q[j] for i in range(n) for j in range(n))
         uxL = -half * sum(SL[i, j] * q[i] * q[j] for i in range(n) for j in range(n))
     else:
@@ -268,7 +269,7 @@ def _derive(nonlinearity, n=N_SYM):
 
     beam = plain(speed2(x, u, ux))
     tip = plain(speed2(L, uL, uxL))
-    if nonlinearity == "stiffened":
+    if nonlinearity == "stiffened_second_order":
         beam, tip = (sum(order_split(e)[:3]) for e in (beam, tip))
     elif nonlinearity == "linear":
         def drop(e):
@@ -382,7 +383,8 @@ def test_equations_of_motion_match_sympy_lagrange(nonlinearity):
     acc = _sympy_accelerations(model)
     rng = np.random.default_rng(7)
     for _ in range(15):
-        x = _state(model, rng, q_tip=0.05 if nonlinearity != "stiffened" else 0.002, rate=3.0)
+        small = nonlinearity == "stiffened_second_order"
+        x = _state(model, rng, q_tip=0.002 if small else 0.05, rate=3.0)
         tm, tj = rng.uniform(-0.1, 0.1), rng.uniform(-1, 1)
         ours = model.accelerations(x, tm, tj)
         ref = acc(x, tm, tj)
@@ -402,13 +404,14 @@ def test_sympy_derivation_sees_the_nonlinearity():
 def _power_balance(model, x, tau_M, tau_J):
     """(dE/dt along the flow, the power of the torques minus the dissipation).
 
-    E(x + s f) is a polynomial of degree 4 in s (T has q^T C q dtheta^2), so the
-    five-point central difference is exact up to rounding for any step.
+    E(x + s f) is a polynomial of degree 4 in s (T has q^T C q dtheta^2), or 6 for
+    'stiffened' (its M(q) is quartic in q), so the seven-point central difference is
+    exact up to rounding for any step.
     """
     f = model.rhs(0.0, x, tau_M, tau_J)
-    h = 1e-4  # large steps lose digits to rounding (E(x + 2hf) >> E), small ones too
-    e = [model.energy(x + k * h * f) for k in (-2, -1, 1, 2)]
-    dE = (e[0] - 8.0 * e[1] + 8.0 * e[2] - e[3]) / (12.0 * h)
+    h = 1e-4  # large steps lose digits to rounding (E(x + 3hf) >> E), small ones too
+    e = [model.energy(x + k * h * f) for k in (-3, -2, -1, 1, 2, 3)]
+    dE = (-e[0] + 9.0 * e[1] - 45.0 * e[2] + 45.0 * e[3] - 9.0 * e[4] + e[5]) / (60.0 * h)
     v = x[model.n_modes + 2:]
     supplied = tau_M * v[0] + tau_J * v[1] - v @ model.damping_matrix() @ v
     return dE, supplied
@@ -425,7 +428,8 @@ def test_power_balance(nonlinearity):
     model = _model(DAMPED3, 3, nonlinearity)
     rng = np.random.default_rng(3)
     for _ in range(20):
-        x = _state(model, rng, q_tip=0.05 if nonlinearity != "stiffened" else 0.002)
+        small = nonlinearity == "stiffened_second_order"
+        x = _state(model, rng, q_tip=0.002 if small else 0.05)
         tm, tj = rng.uniform(-0.1, 0.1), rng.uniform(-1, 1)
         dE, supplied = _power_balance(model, x, tm, tj)
         v = x[model.n_modes + 2:]
@@ -445,7 +449,7 @@ def _energy_x0(model, tip, rate):
 
 
 @pytest.mark.parametrize("nonlinearity, tip", [("paper", 0.2), ("linear", 0.2),
-                                               ("stiffened", 0.01)])
+                                               ("stiffened_second_order", 0.01)])
 def test_energy_conserved_dop853(nonlinearity, tip):
     """Undamped, unforced: E(t) constant over 10 s with DOP853, rtol 1e-10.
 
@@ -502,7 +506,8 @@ def _rk4_drift(model, x0, omega_h=0.25):
 
 @pytest.mark.parametrize("nonlinearity, tip, tol", [("paper", 0.05, 1e-7),
                                                     ("linear", 0.05, 1e-9),
-                                                    ("stiffened", 0.01, 1e-9)])
+                                                    ("stiffened_second_order", 0.01,
+                                                     1e-9)])
 def test_energy_rk4_compiled(nonlinearity, tip, tol):
     """The compiled sampled-data loop (RK4, omega_max h = 0.25), Table I, 2 s, zero torque.
 
@@ -582,7 +587,8 @@ def test_linearize_matches_finite_differences(nonlinearity):
     """
     model = _model(DAMPED, 2, nonlinearity)
     rng = np.random.default_rng(5)
-    x = _state(model, rng, q_tip=0.05 if nonlinearity != "stiffened" else 0.002, rate=3.0)
+    small = nonlinearity == "stiffened_second_order"
+    x = _state(model, rng, q_tip=0.002 if small else 0.05, rate=3.0)
     tm, tj = 0.1, 0.2
     A, B = model.linearize(x, tm, tj)
     ns = x.size

@@ -1,7 +1,16 @@
 """Compiled right-hand sides of the plants and the fixed-step integrator between samples.
 
 These mirror :meth:`flexarm.model.ArmModel.accelerations` (the readable reference) and
-are tested against it.  ``sp`` packs the scalar parameters, see :func:`plant_arrays`.
+are tested against it.  The plant arrays are ``(sp, h, w2, mc, C, pm, pphi, pD, wk)``, see
+:meth:`flexarm.simulation.FlexiblePlant.arrays`:
+
+* ``sp`` packs the scalar parameters (indices ``SP_*`` below);
+* ``h``, ``w2``, ``mc``, ``C``: hub-mode coupling, Omega^2, 2 zeta Omega, and the matrix C of
+  the quadratic models (``M_u - G`` for the stiffened ones);
+* ``pm`` (P,), ``pphi`` (P, n), ``pD`` (P, n, n): the mass points of the ``"stiffened"``
+  (foreshortening) model, see :func:`foreshortening_link`; empty for the other models;
+* ``wk``: scratch space of the ``"stiffened"`` link solve ((n+1)^2 + 2n + 1 values), so
+  that the RHS allocates nothing.  It is written by every call: one array tuple per loop.
 """
 
 from __future__ import annotations
@@ -10,14 +19,19 @@ import numpy as np
 from numba import njit
 
 # indices into the scalar parameter array ``sp``
-SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH = range(9)
-SP_SIZE = 9
+SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH, SP_EXACT = range(10)
+SP_SIZE = 10
 
 # disturbance entry points
 ENTRY_ACCELERATION, ENTRY_JOINT, ENTRY_MOTOR = 0, 1, 2
 
 
-@njit(cache=True)
+def scratch_size(n: int) -> int:
+    """Length of the ``wk`` scratch array for n modes."""
+    return (n + 1) * (n + 1) + 2 * n + 1
+
+
+@njit(cache=True, inline="always")
 def disturbance_value(t, dp):
     """dp = [kind, amplitude, angular frequency, phase, offset]; kind 0 none, 1 sine."""
     if dp[0] == 0.0:
@@ -25,8 +39,118 @@ def disturbance_value(t, dp):
     return dp[1] * np.sin(dp[2] * t + dp[3]) + dp[4]
 
 
-@njit(cache=True)
-def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out):
+@njit(cache=True, inline="always")
+def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, wk, out):
+    """Link accelerations (ddtheta_J, ddq) of the ``"stiffened"`` model into out[nd+1:].
+
+    With w = D q, sigma = q.w, nu = dq.w, e = dq^T D dq, b = phi.q, db = phi.dq at each
+    point, the model's M(q) ddg + sum m J^T A_v = Q (module docstring of flexarm.model)
+    splits into the modal constants plus sums over the points of products of phi and D:
+
+        M11 = I0 + q^T C q + 1/4 sum m sigma^2
+        M1q = h + sum m (b w - sigma phi / 2)
+        Mqq = I + sum m w w^T
+        f0  = f_hub - 2 dth q^T C dq - sum m (b e + dth sigma nu)
+        fq  = -Omega^2 q - 2 Z Omega dq + dth^2 C q
+              + sum m [(dth^2 sigma / 2 - e - 2 dth db) w + 2 dth nu phi]
+
+    (C = M_u - G).  Only sums of m phi ox D and m D ox D appear, so the points may be any
+    set that reproduces those two (the compressed set of flexarm.model.compressed_points).
+    The SPD (n+1) block is solved by Cholesky.  O(P n^2) per call, nothing allocated.
+    """
+    n = h.shape[0]
+    nd = n + 2
+    m = n + 1
+    o_f = m * m          # wk layout: M (m*m, row-major) | f (m) | w (n)
+    o_w = o_f + m
+    dth = x[nd + 1]
+    dth2 = dth * dth
+    # modal constants: [[I0 + qCq, h^T], [h, I]] and the quadratic force terms
+    qCq = 0.0
+    qCdq = 0.0
+    for i in range(n):
+        cq = 0.0
+        for j in range(n):
+            cq += C[i, j] * x[2 + j]
+        qCq += x[2 + i] * cq
+        qCdq += cq * x[nd + 2 + i]
+        wk[o_f + 1 + i] = dth2 * cq - w2[i] * x[2 + i] - mc[i] * x[nd + 2 + i]
+        wk[1 + i] = h[i]
+        for j in range(i, n):
+            wk[(1 + i) * m + 1 + j] = 0.0
+        wk[(1 + i) * m + 1 + i] = 1.0
+    m11 = sp[SP_I0] + qCq
+    f0 = f_hub - 2.0 * dth * qCdq
+    # the points
+    for k in range(pm.shape[0]):
+        mk = pm[k]
+        b = 0.0
+        db = 0.0
+        for i in range(n):
+            b += pphi[k, i] * x[2 + i]
+            db += pphi[k, i] * x[nd + 2 + i]
+        sig = 0.0
+        nu = 0.0
+        e = 0.0
+        for i in range(n):
+            wi = 0.0
+            ei = 0.0
+            for j in range(n):
+                wi += pD[k, i, j] * x[2 + j]
+            for j in range(i + 1, n):
+                ei += pD[k, i, j] * x[nd + 2 + j]
+            wk[o_w + i] = wi
+            dqi = x[nd + 2 + i]
+            sig += x[2 + i] * wi
+            nu += dqi * wi
+            e += dqi * (pD[k, i, i] * dqi + 2.0 * ei)
+        m11 += 0.25 * mk * sig * sig
+        f0 -= mk * (b * e + dth * sig * nu)
+        cw = mk * (0.5 * dth2 * sig - e - 2.0 * dth * db)
+        cphi = 2.0 * mk * dth * nu
+        hs = 0.5 * sig
+        for i in range(n):
+            wi = wk[o_w + i]
+            wk[1 + i] += mk * (b * wi - hs * pphi[k, i])
+            wk[o_f + 1 + i] += cw * wi + cphi * pphi[k, i]
+            mwi = mk * wi
+            row = (1 + i) * m
+            for j in range(i, n):
+                wk[row + 1 + j] += mwi * wk[o_w + j]
+    wk[0] = m11
+    wk[o_f] = f0
+    # Cholesky M = L L^T: M read from the upper triangle, L written to the lower one,
+    # the reciprocals of L's diagonal on the diagonal
+    for j in range(m):
+        s = wk[j * m + j]
+        for k in range(j):
+            s -= wk[j * m + k] * wk[j * m + k]
+        if not s > 0.0:
+            s = np.nan  # not positive definite: cannot happen for a finite state
+        r = 1.0 / np.sqrt(s)
+        wk[j * m + j] = r
+        for i in range(j + 1, m):
+            a = wk[j * m + i]
+            for k in range(j):
+                a -= wk[i * m + k] * wk[j * m + k]
+            wk[i * m + j] = a * r
+    # L y = f, then L^T z = y, in place
+    for i in range(m):
+        a = wk[o_f + i]
+        for k in range(i):
+            a -= wk[i * m + k] * wk[o_f + k]
+        wk[o_f + i] = a * wk[i * m + i]
+    for i in range(m - 1, -1, -1):
+        a = wk[o_f + i]
+        for k in range(i + 1, m):
+            a -= wk[k * m + i] * wk[o_f + k]
+        a *= wk[i * m + i]
+        wk[o_f + i] = a
+        out[nd + 1 + i] = a
+
+
+@njit(cache=True, inline="always")
+def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
     """dx/dt of the n-mode plant (see model.ArmModel for the equations)."""
     n = h.shape[0]
     nd = n + 2
@@ -51,7 +175,10 @@ def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out):
     for i in range(nd):
         out[i] = x[nd + i]
     out[nd] = (tau_m - f_gear / N - sp[SP_CM] * dthm) / jm
-    # link block: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2]
+    if sp[SP_EXACT] != 0.0:
+        foreshortening_link(x, f_gear + tau_j, sp, h, w2, mc, C, pm, pphi, pD, wk, out)
+        return
+    # quadratic models: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2], Schur complement
     qCq = 0.0
     qCdq = 0.0
     hf2 = 0.0
@@ -72,8 +199,8 @@ def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out):
         out[nd + 2 + i] -= h[i] * acc
 
 
-@njit(cache=True)
-def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out):
+@njit(cache=True, inline="always")
+def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
     """Slow (rigid) model, eq. 22, in the flexible state layout: theta_M = N theta_J, q = 0.
 
     ddtheta = N tau / (I_0 + N^2 J_M) (+ the disturbance at its entry point).
@@ -98,38 +225,38 @@ def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out):
     out[nd + 1] = acc
 
 
-@njit(cache=True)
-def rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out):
+@njit(cache=True, inline="always")
+def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
     if sp[SP_RIGID] != 0.0:
-        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out)
+        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out)
     else:
-        flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, out)
+        flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out)
 
 
 @njit(cache=True)
-def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, dp, entry, work):
+def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry,
+              work):
     """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
 
     ``work`` is a (5, len(x)) scratch array.  The torque is held constant (ZOH).
     """
     ns = x.shape[0]
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
     xt = work[4]
     for _ in range(nsteps):
-        rhs(t, x, tau_m, sp, h, w2, mc, C, dp, entry, k1)
+        # one call site for the four stages: the RHS is inlined once
+        for st in range(4):
+            if st == 0:
+                for i in range(ns):
+                    xt[i] = x[i]
+                ts = t
+            else:
+                c = hstep if st == 3 else 0.5 * hstep
+                kp = work[st - 1]
+                for i in range(ns):
+                    xt[i] = x[i] + c * kp[i]
+                ts = t + c
+            rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, work[st])
         for i in range(ns):
-            xt[i] = x[i] + 0.5 * hstep * k1[i]
-        rhs(t + 0.5 * hstep, xt, tau_m, sp, h, w2, mc, C, dp, entry, k2)
-        for i in range(ns):
-            xt[i] = x[i] + 0.5 * hstep * k2[i]
-        rhs(t + 0.5 * hstep, xt, tau_m, sp, h, w2, mc, C, dp, entry, k3)
-        for i in range(ns):
-            xt[i] = x[i] + hstep * k3[i]
-        rhs(t + hstep, xt, tau_m, sp, h, w2, mc, C, dp, entry, k4)
-        for i in range(ns):
-            x[i] += hstep / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
     return t

@@ -34,7 +34,7 @@ def _arm_from(args):
         nl = st["model"]["nonlinearity"]
         params = ArmParameters(**st["arm"])
     else:
-        n, nl, params = 2, "paper", ArmParameters()
+        n, nl, params = 2, "stiffened", ArmParameters()
     if args.n_modes is not None:
         n = args.n_modes
     if getattr(args, "nonlinearity", None):
@@ -190,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--n-modes", type=int, help="number of modes (default 2 or the config's)")
     m.add_argument("--json", action="store_true", help="print JSON to stdout")
     m.add_argument("--plot", help="write the mode shapes (paper Fig. 6) to this PNG")
-    m.add_argument("--nonlinearity", help="kinetic-energy model of the config (default paper)")
+    m.add_argument("--nonlinearity", help="kinetic-energy model (default: the config's, else stiffened)")
     m.add_argument("--hub-speed", help="comma-separated steady hub speeds (rad/s) at which to "
                    "list the chain frequencies of every model option")
     m.add_argument("--campbell", help="write a Campbell diagram (frequencies vs hub speed, "

@@ -38,7 +38,7 @@ _BOOL = "bool"
 _LIST = "list"
 
 MODEL_KEYS = {"n_modes": (_INT, 2, 1, MAX_MODES),
-              "nonlinearity": (_STR, "paper", NONLINEARITIES, None)}
+              "nonlinearity": (_STR, "stiffened", NONLINEARITIES, None)}
 SIM_KEYS = {
     "plant": (_STR, "flexible", ("flexible", "rigid"), None),
     "duration": (_NUM, 5.0, 0.0, 1e5),

@@ -46,9 +46,15 @@ class _Plant:
         return self.model.layout.size
 
     def arrays(self):
-        """(sp, h, w2, mc, C) for the compiled kernels."""
+        """(sp, h, w2, mc, C, pm, pphi, pD, wk) for the compiled kernels.
+
+        ``pm``, ``pphi``, ``pD`` are the mass points of the ``"stiffened"`` model
+        (:attr:`ArmModel.kernel_points`; empty otherwise) and ``wk`` the kernel's scratch
+        space.  Build one tuple per simulation: the kernel writes into ``wk``.
+        """
         m = self.model
         p = m.params
+        n = m.n_modes
         sp = np.zeros(pk.SP_SIZE)
         sp[pk.SP_JM] = p.motor_inertia
         sp[pk.SP_K] = p.gear_stiffness
@@ -59,8 +65,14 @@ class _Plant:
         sp[pk.SP_MS] = m.slow_inertia
         sp[pk.SP_RIGID] = 1.0 if self.rigid else 0.0
         sp[pk.SP_HH] = float(m.h @ m.h)
+        exact = m.foreshortened and not self.rigid
+        sp[pk.SP_EXACT] = 1.0 if exact else 0.0
+        if exact:
+            pm, pphi, pD = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_points)
+        else:
+            pm, pphi, pD = np.zeros(0), np.zeros((0, n)), np.zeros((0, n, n))
         return (sp, m.h.copy(), m.omega2.copy(), m.modal_c.copy(),
-                np.ascontiguousarray(m.C))
+                np.ascontiguousarray(m.C), pm, pphi, pD, np.zeros(pk.scratch_size(n)))
 
     def rhs(self, t, x, tau_m, disturbance=None):
         """dx/dt through the compiled kernel (for tests and solve_ivp references)."""
