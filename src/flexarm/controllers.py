@@ -228,7 +228,7 @@ class FuzzySMC(_Compiled):
 
     @staticmethod
     def design_gains(lam, rho, disturbance_bound, xi, sample_time,
-                     defuzzification="weighted_average", tnorm="min"):
+                     defuzzification="weighted_average", tnorm="min", s_gain=None):
         r"""Scaling gains from the loop's own numbers (no fitting to results).
 
         * output gain :math:`k_u`: with :math:`\dot s \approx 0` (sliding) and s at the edge
@@ -238,14 +238,17 @@ class FuzzySMC(_Compiled):
           :math:`g = k_u k_s\,|\partial\Delta\rho/\partial s_n|` (secant over the universe),
           is set to the deadbeat gain :math:`1/T_s` of the sampled s-dynamics
           :math:`s_{k+1} = s_k + T_s(E - g s_k)`; larger gains oscillate, smaller leave
-          more error.  The steady |e| is then about :math:`(|E| - \rho) T_s / \lambda`;
+          more error.  The steady |e| is then about :math:`(|E| - \rho) T_s / \lambda`.
+          On a flexible plant the s-loop must stay below the first flexible mode: pass
+          ``s_gain`` (1/s) to set g directly instead of the deadbeat 1/Ts;
         * ds gain :math:`k_{\dot s}`: the universe edge 4 is mapped to the largest
           :math:`|\dot s|` the loop can produce, :math:`|E| + \rho + k_u\max|\Delta\rho|`.
         """
         edge = abs(float(fuzzy_delta_rho(ck.S_UNIVERSE, 0.0, defuzzification, tnorm)))
         k_u = (disturbance_bound + xi) / edge
         slope = edge / ck.S_UNIVERSE
-        k_s = 1.0 / (sample_time * k_u * slope)
+        g = 1.0 / sample_time if s_gain is None else float(s_gain)
+        k_s = g / (k_u * slope)
         top = abs(float(fuzzy_delta_rho(ck.S_UNIVERSE, ck.DS_UNIVERSE, defuzzification, tnorm)))
         ds_max = disturbance_bound + rho + k_u * top
         k_ds = ck.DS_UNIVERSE / ds_max
@@ -253,10 +256,11 @@ class FuzzySMC(_Compiled):
 
     @classmethod
     def design(cls, model, reference, lam=70.0, rho=2.0, disturbance_bound=20.0, xi=2.0,
-               sample_time=1e-3, defuzzification="weighted_average", tnorm="min", **kw):
+               sample_time=1e-3, defuzzification="weighted_average", tnorm="min",
+               s_gain=None, **kw):
         """A FuzzySMC with the gains of :meth:`design_gains`."""
         gains = cls.design_gains(lam, rho, disturbance_bound, xi, sample_time,
-                                 defuzzification, tnorm)
+                                 defuzzification, tnorm, s_gain)
         return cls(model, reference, lam=lam, rho=rho, sample_time=sample_time,
                    defuzzification=defuzzification, tnorm=tnorm, **gains, **kw)
 

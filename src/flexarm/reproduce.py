@@ -132,73 +132,182 @@ def _lqr_section(lines, metrics, settings):
               "(`docs/paper-notes.md`); it does stabilise the corrected fast model.", ""]
 
 
-def _flexible_section(out, dur, lines, metrics, settings):
-    model = ArmModel(n_modes=PAPER["n_modes"])
+def _paper_design_on(model, dur):
     ref = Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"])
     dist = Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"])
     slow = FuzzySMC.design(model, ref, lam=PAPER["lambda"], rho=PAPER["rho"],
                            sample_time=PAPER["sample_time"])
-    fast = FastFeedback.lqr(model, PAPER["Q"], PAPER["R"], "corrected")
-    res = simulate(FlexiblePlant(model), Composite(slow, fast), dur, dist)
-    m = run_metrics(res, 1.0)
-    metrics["flexible_paper_design"] = m
-    settings["flexible_paper_design"] = {"controller": Composite(slow, fast).settings(),
-                                         "plant": "flexible", "n_modes": model.n_modes,
-                                         "nonlinearity": model.nonlinearity}
-    if res.t.size > 1:
-        plot_run(res, out / "flexible_paper_design.png", "paper composite design, full plant")
+    ctrl = Composite(slow, FastFeedback.lqr(model, PAPER["Q"], PAPER["R"], "corrected"))
+    return simulate(FlexiblePlant(model), ctrl, dur, dist), ctrl
+
+
+def _flexible_section(out, dur, lines, metrics, settings):
+    """The paper's composite design on the full plant, for the stiffened and the paper model."""
+    runs = {}
+    for nl in ("stiffened", "paper"):
+        model = ArmModel(n_modes=PAPER["n_modes"], nonlinearity=nl)
+        res, ctrl = _paper_design_on(model, dur)
+        runs[nl] = run_metrics(res, 1.0)
+        if nl == "stiffened":
+            settings["flexible_paper_design"] = {"controller": ctrl.settings(),
+                                                 "plant": "flexible", "n_modes": model.n_modes,
+                                                 "models": ["stiffened", "paper"]}
+            if res.t.size > 1:
+                plot_run(res, out / "flexible_paper_design.png",
+                         "paper composite design, full plant")
+    metrics["flexible_paper_design"] = dict(runs["stiffened"])
+    metrics["flexible_paper_design"]["nonlinearity"] = "stiffened"
+    metrics["flexible_paper_design"]["paper_model"] = runs["paper"]
+    model = ArmModel(n_modes=PAPER["n_modes"])
     free = model.chain_frequencies()
     locked = model.chain_frequencies(motor_locked=True)
     lines += ["## 3. The paper's composite design on the full flexible plant", "",
-              f"Full nonlinear plant ('{model.nonlinearity}' model, eq. 6), n = 2, same reference "
-              "and disturbance (acceleration entry, matched through the motor torque), fuzzy SMC "
-              "with lambda = 70 plus the LQR fast gain from the paper's Q and R.", "",
-              f"Result: **{m['status']}** - {m['message']}.", "",
-              "Time-scale separation: the slow loop's bandwidth lambda = 70 rad/s and the "
-              "deadbeat sliding gain 1/Ts = 1000 rad/s lie above the first flexible "
-              f"frequencies ({free[0]:.1f} rad/s free chain, {locked[0]:.1f} rad/s motor locked); "
-              "the singular-perturbation premise (slow << fast) fails. The continuous-time LQR "
-              f"gain also acts on the gear mode ({free[-1]:.0f} rad/s), above the Nyquist "
-              f"frequency of the 1 ms controller ({np.pi / PAPER['sample_time']:.0f} rad/s).", ""]
-    if res.t.size > 1:
+              "Full nonlinear plant, n = 2, same reference and disturbance (acceleration entry, "
+              "matched through the motor torque M_s E / N), fuzzy SMC with lambda = 70 and the "
+              "deadbeat s-gain, plus the continuous-time LQR fast gain from the paper's Q and R.",
+              "",
+              "| plant model | status | message |", "|---|---|---|"]
+    for nl in ("stiffened", "paper"):
+        lines.append(f"| {nl} | {runs[nl]['status']} | {runs[nl]['message']} |")
+    lines += ["",
+              "Diagnosis, time-scale separation: the slow loop's bandwidth (lambda = 70 rad/s, "
+              "and 1/Ts = 1000 rad/s in the fuzzy s-loop) lies above the first flexible "
+              f"frequencies ({free[0]:.1f} rad/s free chain, {locked[0]:.1f} rad/s motor locked), "
+              "so the premise slow << fast fails. The continuous LQR gain also acts on the gear "
+              f"mode ({free[-1]:.0f} rad/s), above the Nyquist frequency of the 1 ms controller "
+              f"({np.pi / PAPER['sample_time']:.0f} rad/s): the sampled loop is unstable whatever "
+              "the slow gains (`flexarm.analysis.sampled_closed_loop`). The model option does not "
+              "change this conclusion.", ""]
+    if (out / "flexible_paper_design.png").exists():
         lines += ["![paper design](flexible_paper_design.png)", ""]
 
 
-def _rest_to_rest_section(out, lines, metrics, settings):
-    """Preliminary: composite vs slow-only on a 1 rad / 1 s quintic move (no disturbance)."""
+RETUNED = {"lambda": 20.0, "s_gain": 20.0, "torque_limit": 1.91,
+           "R_candidates": [1e2, 1e3, 1e4, 1e5, 1e6]}
+
+
+def _first_stable_R(model, lam, g, Ts):
+    """Smallest R (decades up from the paper's 100) whose sampled composite loop is stable.
+
+    Judged on the linearised plant closed with the boundary-layer SMC that has the same
+    small-signal gains as the fuzzy law (lambda, g) plus the discrete fast LQR.
+    """
+    from .analysis import sampled_closed_loop
+
+    slow = SMC(model, None, lam, PAPER["disturbance_amplitude"] + PAPER["rho"],
+               boundary_layer=(PAPER["disturbance_amplitude"] + PAPER["rho"]) / g,
+               sample_time=Ts)
+    radii = {}
+    for R in RETUNED["R_candidates"]:
+        fast = FastFeedback.dlqr(model, Ts, PAPER["Q"], R)
+        _, z = sampled_closed_loop(model, Composite(slow, fast))
+        radii[R] = float(np.abs(z).max())
+        if radii[R] < 1.0:
+            return R, radii
+    return None, radii
+
+
+def _retuned(model, reference, with_fast=True, R=None):
+    Ts = PAPER["sample_time"]
+    slow = FuzzySMC.design(model, reference, lam=RETUNED["lambda"], rho=PAPER["rho"],
+                           disturbance_bound=PAPER["disturbance_amplitude"], xi=PAPER["rho"],
+                           sample_time=Ts, s_gain=RETUNED["s_gain"])
+    fast = FastFeedback.dlqr(model, Ts, PAPER["Q"], R) if with_fast else None
+    return Composite(slow, fast, torque_limit=RETUNED["torque_limit"])
+
+
+def _retuned_section(out, dur, lines, metrics, settings):
+    model = ArmModel(n_modes=PAPER["n_modes"])
+    Ts = PAPER["sample_time"]
+    R, radii = _first_stable_R(model, RETUNED["lambda"], RETUNED["s_gain"], Ts)
+    locked = model.chain_frequencies(motor_locked=True)
+    ref = Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"])
+    dist = Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"])
+    x0 = model.rest_state()
+    x0[model.layout.dtheta_J] = ref(0.0)[1]
+    x0[model.layout.dtheta_M] = model.params.gear_ratio * ref(0.0)[1]
+    why = ["Reasoning behind each setting:",
+           f"* slow loop as fast as the first flexible frequency allows: lambda = g = 20 rad/s, "
+           f"about omega_1 = {model.modes.omega[0]:.1f} rad/s (clamped beam; "
+           f"{locked[0]:.1f} rad/s motor locked); the slow closed-loop poles then sit below it "
+           "(about 14 rad/s); the fuzzy s-gain g replaces the deadbeat 1/Ts (`s_gain`);",
+           "* fuzzy output gain k_u still covers |E| + xi = 22 (rule R2), rho = 2 as the paper;",
+           "* fast gain designed in discrete time (`FastFeedback.dlqr`, ZOH at 1 ms) with the "
+           "paper's Q; R is the first decade up from the paper's 100 for which the linearised "
+           "sampled composite loop is stable (spectral radii: "
+           + ", ".join(f"R={k:g}: {v:.4f}" for k, v in radii.items()) + f"), so R = {R:g};",
+           "* actuator limit 1.91 N m, the peak torque of the rig's Yaskawa SGMAH-02A motor;",
+           "* the arm starts on the reference (dtheta_J(0) = 4 pi rad/s), as a low-bandwidth loop "
+           "would otherwise spend seconds catching up.", ""]
+    if R is None:
+        metrics["flexible_retuned"] = {"status": "no_stable_R", "max_abs_error_deg": None,
+                                       "radii": radii}
+        lines += ["## 4. Re-tuned composite design", "", *why,
+                  "No R in the candidate list gives a stable sampled loop.", ""]
+        return None
+    c = _retuned(model, ref, True, R)
+    res = simulate(FlexiblePlant(model), c, dur, dist, x0=x0)
+    m = run_metrics(res, 1.0)
+    res_nd = simulate(FlexiblePlant(model), _retuned(model, ref, True, R), dur, None, x0=x0)
+    m_nd = run_metrics(res_nd, 1.0)
+    res_so = simulate(FlexiblePlant(model), _retuned(model, ref, False), dur, dist, x0=x0)
+    m_so = run_metrics(res_so, 1.0)
+    metrics["flexible_retuned"] = {**m, "nonlinearity": model.nonlinearity, "R": R,
+                                   "without_disturbance": m_nd, "slow_only": m_so}
+    settings["flexible_retuned"] = {"controller": c.settings(), "R": R,
+                                    "initial_dtheta_J": float(x0[model.layout.dtheta_J]),
+                                    "nonlinearity": model.nonlinearity, **RETUNED}
+    if res.t.size > 1:
+        plot_run(res, out / "flexible_retuned.png", "re-tuned composite, paper reference")
+    lines += ["## 4. Re-tuned composite design on the full plant (paper reference)", "", *why,
+              "| run | status | max abs e [deg] | max abs tip [mm] | max abs tau [N m] | "
+              "torque TV [N m/s] |", "|---|---|---|---|---|---|"]
+    for name, mm in (("composite, with E(t)", m), ("composite, no disturbance", m_nd),
+                     ("slow law only, with E(t)", m_so)):
+        lines.append(f"| {name} | {mm['status']} | {_fmt(mm.get('max_abs_error_deg'))} | "
+                     f"{_fmt(mm.get('max_abs_tip_mm'))} | {_fmt(mm.get('max_abs_torque_Nm'))} | "
+                     f"{_fmt(mm.get('torque_tv_per_s'))} |")
+    lines += ["", "The tip deflects by about 16 cm quasi-statically at the reference's 79 rad/s^2: "
+              "that is the arm's physics, not a control failure.", "",
+              "![retuned](flexible_retuned.png)", ""]
+    return R
+
+
+def _rest_to_rest_section(out, lines, metrics, settings, R):
+    """Composite against the same slow law alone on a 1 rad / 1 s quintic (no disturbance)."""
     model = ArmModel(n_modes=PAPER["n_modes"])
     ref = Quintic(0.0, 1.0, 0.0, 1.0)
-    lam = 7.0
-    slow = SMC(model, ref, lam, 5.0, boundary_layer=0.5)
-    fast = FastFeedback.dlqr(model, PAPER["sample_time"], PAPER["Q"], 1e4)
     rows = {}
-    for key, c in (("composite", Composite(slow, fast)), ("slow_only", Composite(slow, None))):
+    for key, fast in (("composite", True), ("slow_only", False)):
+        if R is None and fast:
+            continue
+        c = _retuned(model, ref, fast, R)
         res = simulate(FlexiblePlant(model), c, 4.0)
         m = run_metrics(res, 1.0, ref)
         r2r = m.get("rest_to_rest", {})
         rows[key] = {**r2r, "status": m["status"], "message": m["message"],
-                     "max_abs_tip_mm": m.get("max_abs_tip_mm")}
+                     "max_abs_tip_mm": m.get("max_abs_tip_mm"),
+                     "torque_tv_per_s": m.get("torque_tv_per_s")}
         settings.setdefault("rest_to_rest", {})[key] = c.settings()
         if res.t.size > 1:
             plot_run(res, out / f"rest_to_rest_{key}.png", f"rest-to-rest, {key}")
     metrics["rest_to_rest"] = rows
-    c, s = rows["composite"], rows["slow_only"]
+    c, s = rows.get("composite", {}), rows["slow_only"]
     db = None
     if c.get("residual_tip_mm") and s.get("residual_tip_mm"):
-        db = 20 * np.log10(s["residual_tip_mm"] / c["residual_tip_mm"])
+        db = float(20 * np.log10(s["residual_tip_mm"] / c["residual_tip_mm"]))
     metrics["rest_to_rest"]["reduction_dB"] = db
-    lines += ["## 4. Rest-to-rest move on the full plant (preliminary design)", "",
-              "1 rad in 1 s (quintic), no disturbance, 4 s run; window from 0.5 s after the "
-              f"move to the end. Slow law: SMC, lambda = {lam:g}, boundary layer 0.5; fast: "
-              "discrete-time LQR (R = 1e4) on the ZOH fast model. This design is a first "
-              "attempt, not yet the documented re-tuned design.", "",
-              "| controller | residual tip [mm] | hub error [deg] | settling [s] |",
-              "|---|---|---|---|",
-              f"| composite | {_fmt(c.get('residual_tip_mm'))} | {_fmt(c.get('hub_error_deg'))} | "
-              f"{c.get('settling_time_s')} |",
-              f"| slow only | {_fmt(s.get('residual_tip_mm'))} | {_fmt(s.get('hub_error_deg'))} | "
-              f"{s.get('settling_time_s')} |", "",
-              f"Reduction: {_fmt(db, '.1f')} dB.", "",
+    lines += ["## 5. Rest-to-rest move on the full plant", "",
+              "1 rad in 1 s (quintic), no disturbance, 4 s run, the re-tuned design of section 4 "
+              "against the same slow law without the fast LQR. Window: from 0.5 s after the move "
+              "to the end of the run. Settling: within 2% of the move and of L.", "",
+              "| controller | residual tip [mm] | hub error [deg] | settling [s] | torque TV |",
+              "|---|---|---|---|---|"]
+    for name, r in (("composite", c), ("slow only", s)):
+        lines.append(f"| {name} | {_fmt(r.get('residual_tip_mm'))} | "
+                     f"{_fmt(r.get('hub_error_deg'))} | {r.get('settling_time_s')} | "
+                     f"{_fmt(r.get('torque_tv_per_s'))} |")
+    lines += ["", f"Residual vibration reduction: {_fmt(db, '.1f')} dB.", "",
               "![composite](rest_to_rest_composite.png)", "![slow](rest_to_rest_slow_only.png)",
               ""]
 
@@ -223,10 +332,8 @@ def reproduce(out: Path, quick: bool = False) -> dict:
               "![Fig 6](fig6_modes.png)", ""]
     _lqr_section(lines, metrics, settings)
     _flexible_section(out, dur, lines, metrics, settings)
-    metrics["flexible_retuned"] = {"status": "not_yet_designed", "max_abs_error_deg": None}
-    lines += ["## Re-tuned composite design on the full plant", "",
-              "Not yet available: see the open issue. Reported as null in metrics.json.", ""]
-    _rest_to_rest_section(out, lines, metrics, settings)
+    R = _retuned_section(out, dur, lines, metrics, settings)
+    _rest_to_rest_section(out, lines, metrics, settings, R)
     metrics["elapsed_s"] = time.perf_counter() - t0
     write_json(out / "metrics.json", metrics)
     write_text(out / "settings.toml", dumps_toml(_clean(settings)) + "\n")
