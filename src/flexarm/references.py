@@ -71,7 +71,8 @@ class Quintic(Reference):
 
     def __post_init__(self):
         if not self.duration > 0:
-            raise ConfigError(f"reference.duration = {self.duration} is out of range: must be > 0 (s)")
+            raise ConfigError(f"reference.duration = {self.duration} is out of range: "
+                              "must be > 0 (s)")
 
     def kernel(self):
         return (np.array([REF_QUINTIC, self.start, self.end, self.t0, self.duration]),

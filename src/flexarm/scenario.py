@@ -14,15 +14,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import (SMC, Composite, ComputedTorque, FastFeedback, FuzzySMC, OpenLoop,
-                          PD)
+from .controllers import PD, SMC, Composite, ComputedTorque, FastFeedback, FuzzySMC, OpenLoop
 from .errors import ConfigError
 from .model import NONLINEARITIES, ArmModel
 from .modes import MAX_MODES
 from .parameters import ArmParameters
 from .references import NoReference, Quintic, Sine, TableReference, read_csv_columns
-from .simulation import (RK4, DISTURBANCE_ENTRIES, Disturbance, FlexiblePlant, Recorder,
-                         RigidPlant, Sensor)
+from .simulation import (
+    DISTURBANCE_ENTRIES,
+    RK4,
+    Disturbance,
+    FlexiblePlant,
+    Recorder,
+    RigidPlant,
+    Sensor,
+)
 from .tomlio import load_toml
 
 __all__ = ["Scenario", "load_scenario", "resolve", "build"]
@@ -98,7 +104,8 @@ SLOW_KEYS = {
     "openloop": {"torque_file": (_STR, "", None, None)},
 }
 FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0, 10.0], None, None),
-             "R": (_NUM, 100.0, 0.0, 1e12), "form": (_STR, "corrected", ("corrected", "paper"), None)}
+             "R": (_NUM, 100.0, 0.0, 1e12),
+             "form": (_STR, "corrected", ("corrected", "paper"), None)}
 METRIC_KEYS = {"settle_time": (_NUM, 1.0, 0.0, 1e5),
                "residual_delay": (_NUM, 0.5, 0.0, 1e5),
                "settling_band": (_NUM, 0.02, 0.0, 1.0)}
@@ -186,7 +193,8 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     out["metrics"] = _table(raw, "metrics", METRIC_KEYS)
     sim = out["simulation"]
     if sim["duration"] <= 0:
-        raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: must be > 0 (s)")
+        raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: "
+                          "must be > 0 (s)")
     if sim["record_rate"] <= 0:
         raise ConfigError("simulation.record_rate = 0 is out of range: must be > 0 (Hz)")
     if sim["omega_h"] <= 0:

@@ -177,7 +177,8 @@ class Recorder:
 
     def __post_init__(self):
         if not (math.isfinite(self.rate) and self.rate > 0):
-            raise ConfigError(f"simulation.record_rate = {self.rate} is out of range: must be > 0 (Hz)")
+            raise ConfigError(f"simulation.record_rate = {self.rate} is out of range: "
+                              "must be > 0 (Hz)")
 
     def layout(self, sample_time: float, n_sub: int):
         """(n_sub adjusted, record every this many substeps)."""
