@@ -29,7 +29,7 @@ quadrature, exact to rounding for these entire functions.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property, lru_cache
 
 import numpy as np
 from scipy.optimize import brentq
@@ -58,24 +58,28 @@ def _basis(lam: float, xi: np.ndarray, d: int) -> np.ndarray:
     return np.stack([(-1.0) ** d * lp * e1, lp * e2, lp * cs[0], lp * cs[1]])
 
 
-def _bc_matrix(lam: float, a: float, b: float, tip: str = "mass") -> np.ndarray:
-    """Boundary-condition matrix of the clamped (hub) - mass/inertia (tip) beam.
+def _bc_matrices(lams, a: float, b: float) -> np.ndarray:
+    """Boundary-condition matrices of the clamped (hub) - mass/inertia (tip) beam.
 
     Rows: w(0)=0, w'(0)=0, W'' - b lam^3 W' = 0, W''' + a lam W = 0 at xi = 1, with
-    a = m_p/(rho A L) and b = J_p/(rho A L^3).  Rows are scaled to O(1).
+    a = m_p/(rho A L) and b = J_p/(rho A L^3).  Rows are scaled to O(1).  ``lams`` is an
+    array; the result has shape (len(lams), 4, 4).
     """
-    z = np.array([0.0])
-    o = np.array([1.0])
-    r0 = _basis(lam, z, 0)[:, 0]
-    r1 = _basis(lam, z, 1)[:, 0] / lam
-    w1 = _basis(lam, o, 0)[:, 0]
-    d1 = _basis(lam, o, 1)[:, 0] / lam
-    d2 = _basis(lam, o, 2)[:, 0] / lam**2
-    d3 = _basis(lam, o, 3)[:, 0] / lam**3
+    lam = np.asarray(lams, dtype=float)
+    r0 = _basis(lam, 0.0, 0)
+    r1 = _basis(lam, 0.0, 1) / lam
+    w1 = _basis(lam, 1.0, 0)
+    d1 = _basis(lam, 1.0, 1) / lam
+    d2 = _basis(lam, 1.0, 2) / lam**2
+    d3 = _basis(lam, 1.0, 3) / lam**3
     # In xi: W_xixixi = -a lam^4 W and W_xixi = b lam^4 W_xi; d_k holds W^(k) / lam^k.
     r2 = (d2 - b * lam**3 * d1) / (1.0 + b * lam**3)
     r3 = (d3 + a * lam * w1) / (1.0 + a * lam)
-    return np.vstack([r0, r1, r2, r3])
+    return np.moveaxis(np.stack([r0, r1, r2, r3]), -1, 0)
+
+
+def _bc_matrix(lam: float, a: float, b: float) -> np.ndarray:
+    return _bc_matrices(np.array([lam]), a, b)[0]
 
 
 def frequency_function(lam: float, mass_ratio: float, inertia_ratio: float = 0.0) -> float:
@@ -87,18 +91,27 @@ def frequency_function(lam: float, mass_ratio: float, inertia_ratio: float = 0.0
     return float(np.linalg.det(_bc_matrix(lam, mass_ratio, inertia_ratio)))
 
 
-def _find_roots(func, n: int, lam_min: float = 1e-2, step: float = 0.02) -> np.ndarray:
+def _find_roots(func, n: int, lam_min: float = 1e-2, step: float = 0.02,
+                batch=None) -> np.ndarray:
+    """First n sign changes of func on a grid of ``step``, refined by brentq.
+
+    ``batch(lams)`` evaluates func on an array at once (the scan is most of the cost).
+    """
     roots = []
+    chunk = 256
     lo = lam_min
-    f_lo = func(lo)
     while len(roots) < n:
-        hi = lo + step
-        f_hi = func(hi)
-        if f_lo == 0.0:
-            roots.append(lo)
-        elif f_lo * f_hi < 0.0:
-            roots.append(brentq(func, lo, hi, xtol=1e-14, rtol=1e-15, maxiter=200))
-        lo, f_lo = hi, f_hi
+        grid = lo + step * np.arange(chunk + 1)
+        f = batch(grid) if batch is not None else np.array([func(v) for v in grid])
+        for k in range(chunk):
+            if len(roots) == n:
+                break
+            if f[k] == 0.0:
+                roots.append(grid[k])
+            elif f[k] * f[k + 1] < 0.0:
+                roots.append(brentq(func, grid[k], grid[k + 1], xtol=1e-14, rtol=1e-15,
+                                    maxiter=200))
+        lo = grid[-1]
         if lo > 20.0 * (n + 2) * np.pi:  # pragma: no cover - cannot happen for valid input
             raise RuntimeError("frequency equation: roots not found")
     return np.array(roots)
@@ -154,7 +167,7 @@ class ModeSet:
     def _quad(self):
         L = self.params.length
         npts = int(96 + 6 * np.ceil(self.beta_L.max()))
-        g, w = np.polynomial.legendre.leggauss(npts)
+        g, w = gauss_legendre(npts)
         return 0.5 * L * (g + 1.0), 0.5 * L * w
 
     def integrate(self, f) -> float | np.ndarray:
@@ -231,6 +244,15 @@ class ModeSet:
                 + p.tip_inertia * self.tip_slope)
 
 
+@cache
+def gauss_legendre(npts: int):
+    """Gauss-Legendre nodes and weights on [-1, 1], computed once per order (read-only)."""
+    g, w = np.polynomial.legendre.leggauss(npts)
+    g.setflags(write=False)
+    w.setflags(write=False)
+    return g, w
+
+
 def _check_n(n_modes) -> int:
     if isinstance(n_modes, bool) or not isinstance(n_modes, int | np.integer):
         raise ConfigError(f"model.n_modes = {n_modes!r} is not a whole number; "
@@ -250,11 +272,17 @@ def _build(params: ArmParameters, lam: np.ndarray, mat, family: str) -> ModeSet:
     # normalise with the generalised mass, fix the sign so the tip moves positively
     m = np.diag(raw.mass_matrix)
     sign = np.where(raw.tip >= 0.0, 1.0, -1.0)
-    return ModeSet(params, lam, omega, coeffs * (sign / np.sqrt(m))[:, None], family)
+    coeffs = coeffs * (sign / np.sqrt(m))[:, None]
+    for arr in (lam, omega, coeffs):
+        arr.setflags(write=False)
+    return ModeSet(params, lam, omega, coeffs, family)
 
 
 def clamped_mass_modes(params: ArmParameters, n_modes: int = 2) -> ModeSet:
     """The first ``n_modes`` clamped-mass modes of the link (paper, NOTES section 2).
+
+    Results are cached per (params, n_modes): sweeps rebuild the same nominal arm for every
+    point.  The arrays of a ModeSet are read-only for that reason.
 
     Examples
     --------
@@ -263,10 +291,15 @@ def clamped_mass_modes(params: ArmParameters, n_modes: int = 2) -> ModeSet:
     >>> round(float(m.beta_L[0]), 5)
     1.2796
     """
-    n = _check_n(n_modes)
+    return _clamped_mass_modes(params, _check_n(n_modes))
+
+
+@lru_cache(maxsize=256)
+def _clamped_mass_modes(params: ArmParameters, n: int) -> ModeSet:
     a = params.mass_ratio
     b = params.tip_inertia / (params.rho_a * params.length**3)
-    lam = _find_roots(lambda la: frequency_function(la, a, b), n)
+    lam = _find_roots(lambda la: frequency_function(la, a, b), n,
+                      batch=lambda g: np.linalg.det(_bc_matrices(g, a, b)))
     return _build(params, lam, lambda la: _bc_matrix(la, a, b), "clamped")
 
 
