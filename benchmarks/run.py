@@ -1,23 +1,44 @@
 """flexarm benchmarks: ratios measured in one run, ours against the plain reference.
 
 Writes benchmarks/results.md and benchmarks/results.json.  Each entry is the median of
-several repetitions with the spread (min, max) and the machine's core count.
+several repetitions with the spread (min, max) and the machine's core count.  Run with
+``make bench`` (``.venv/bin/python benchmarks/run.py``); it takes about 3 to 4 minutes on
+a 2-core machine, most of it the two ``flexarm reproduce`` subprocesses.
+
+    python benchmarks/run.py [--quick]   # --quick: fewer repetitions, no reproduce
 """
 
+import argparse
 import json
 import os
+import platform
+import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import flexarm as fa  # noqa: E402
-from reference_impl import reference_openloop  # noqa: E402
+from flexarm.reproduce import PAPER, _retuned  # noqa: E402
+from reference_impl import reference_closed_loop, reference_openloop  # noqa: E402
+
+TS = PAPER["sample_time"]
+R_FAST = 1e4          # the R that `flexarm reproduce` selects for n = 2 (RETUNED)
+TARGETS = {"speedup_vs_reference": 50.0, "real_time_factor": 100.0,
+           "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0}
+
+
+def stats(ts):
+    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts),
+            "reps": len(ts)}
 
 
 def timed(fn, reps):
@@ -27,45 +48,503 @@ def timed(fn, reps):
         t0 = time.perf_counter()
         out = fn()
         ts.append(time.perf_counter() - t0)
-    return out, {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts),
-                 "reps": reps}
+    return out, stats(ts)
 
 
-def main():
+def scaled(st, factor):
+    """A timing entry divided by ``factor`` (e.g. per simulated second)."""
+    return {k: (v / factor if k.endswith("_s") else v) for k, v in st.items()}
+
+
+def on_reference_state(model):
+    """The arm on the paper's reference 2 sin(2 pi t) at t = 0: rates 4 pi (joint), N 4 pi."""
+    x0 = model.rest_state()
+    x0[model.layout.dtheta_J] = 4 * np.pi
+    x0[model.layout.dtheta_M] = model.params.gear_ratio * 4 * np.pi
+    return x0
+
+
+def composite(model):
+    return _retuned(model, fa.Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"]),
+                    True, R_FAST)
+
+
+def disturbance():
+    return fa.Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"])
+
+
+# --- 1 + 2: the flexible closed loop against the reference --------------------------------
+def bench_closed_loop(reps, ref_reps, dur=5.0, ref_dur=0.5):
     model = fa.ArmModel(n_modes=2)
-    Ts, dur = 1e-3, 1.0
-    profile_t, profile_tau = [0.0, 0.2, 0.4], [0.05, -0.05, 0.0]
-    ctrl = fa.OpenLoop(profile_t, profile_tau, model, Ts)
     plant = fa.FlexiblePlant(model)
-    fa.simulate(plant, ctrl, 0.01)  # compile / load the cache outside the timing
-    ours, t_ours = timed(lambda: fa.simulate(plant, ctrl, dur), 5)
+    x0 = on_reference_state(model)
+    dist = disturbance()
+    ctrl = composite(model)
+    fa.simulate(plant, ctrl, 0.01, dist, x0=x0)  # load / compile outside the timing
+    ours, t_ours = timed(lambda: fa.simulate(plant, ctrl, dur, dist, x0=x0), reps)
     n_sub = ours.substeps
+    ref_ctrl = composite(model)
+    (ref_y, ref_tau), t_ref = timed(
+        lambda: reference_closed_loop(model, ref_ctrl, ref_dur, TS, n_sub, x0, dist), ref_reps)
+    k = ref_y.shape[0]
+    ours_y = ours.y[:k]                      # ours records at 1 kHz = the sample instants
+    th_o, th_r = ours_y[:, 1], ref_y[:, 1]
+    u_o, u_r = model.tip_deflection(ours_y), model.tip_deflection(ref_y)
+    agree = {
+        "window_s": ref_dur,
+        "theta_J_max_abs_diff_rad": float(np.abs(th_o - th_r).max()),
+        "theta_J_peak_rad": float(np.abs(th_r).max()),
+        "theta_J_rel_to_peak": float(np.abs(th_o - th_r).max() / np.abs(th_r).max()),
+        "u_tip_max_abs_diff_m": float(np.abs(u_o - u_r).max()),
+        "u_tip_peak_m": float(np.abs(u_r).max()),
+        "u_tip_rel_to_peak": float(np.abs(u_o - u_r).max() / np.abs(u_r).max()),
+        "tau_max_abs_diff_Nm": float(np.abs(ours.tau[:k - 1] - ref_tau).max()),
+    }
+    ours_ps = scaled(t_ours, dur)
+    ref_ps = scaled(t_ref, ref_dur)
+    n_rhs = round(dur / TS) * n_sub * 4
+    return {
+        "case": "full flexible closed loop, n = 2, re-tuned fuzzy SMC + discrete LQR "
+                f"(R = {R_FAST:g}), reference 2 sin(2 pi t), E = 20 sin t, Ts = 1 ms",
+        "status": ours.status, "simulated_s": dur, "reference_simulated_s": ref_dur,
+        "substeps": n_sub, "ours": t_ours, "reference": t_ref,
+        "ours_per_simulated_s": ours_ps, "reference_per_simulated_s": ref_ps,
+        "speedup": ref_ps["median_s"] / ours_ps["median_s"],
+        "real_time_factor": dur / t_ours["median_s"],
+        "reference_real_time_factor": ref_dur / t_ref["median_s"],
+        "ours_ns_per_rhs_eval": t_ours["median_s"] / n_rhs * 1e9,
+        "reference_us_per_rhs_eval": ref_ps["median_s"] / (n_rhs / dur) * 1e6,
+        "agreement": agree,
+    }
+
+
+def bench_openloop_n2(reps, dur=1.0):
+    """The open-loop case of the first version of this file (kept for continuity)."""
+    model = fa.ArmModel(n_modes=2)
+    profile_t, profile_tau = [0.0, 0.2, 0.4], [0.05, -0.05, 0.0]
+    ctrl = fa.OpenLoop(profile_t, profile_tau, model, TS)
+    plant = fa.FlexiblePlant(model)
+    fa.simulate(plant, ctrl, 0.01)
+    ours, t_ours = timed(lambda: fa.simulate(plant, ctrl, dur), reps)
 
     def tau_of_t(t):
-        k = np.searchsorted(profile_t, t, side="right") - 1
-        return profile_tau[k]
+        return profile_tau[np.searchsorted(profile_t, t, side="right") - 1]
 
-    ref, t_ref = timed(lambda: reference_openloop(model, tau_of_t, dur, Ts, n_sub), 1)
-    agree = float(np.abs(ours.y[:: 1][-1] - ref[-1]).max())
-    results = {
-        "cores": os.cpu_count(),
-        "openloop_flexible_n2": {
-            "simulated_s": dur, "substeps": n_sub, "ours": t_ours, "reference": t_ref,
-            "speedup": t_ref["median_s"] / t_ours["median_s"],
-            "real_time_factor": dur / t_ours["median_s"],
-            "final_state_max_abs_diff": agree},
+    ref, t_ref = timed(lambda: reference_openloop(model, tau_of_t, 0.2, TS, ours.substeps), 1)
+    diff = float(np.abs(ours.y[:ref.shape[0]] - ref).max())
+    ref_ps = scaled(t_ref, 0.2)
+    return {"simulated_s": dur, "reference_simulated_s": 0.2, "substeps": ours.substeps,
+            "ours": t_ours, "reference_per_simulated_s": ref_ps,
+            "speedup": ref_ps["median_s"] / (t_ours["median_s"] / dur),
+            "real_time_factor": dur / t_ours["median_s"], "state_max_abs_diff": diff}
+
+
+# --- 3: cost against n --------------------------------------------------------------------
+MODE_DURATIONS = {1: 0.5, 2: 0.5, 4: 0.2, 8: 0.05, 12: 0.05}
+
+
+def _bench_one_n(n, reps):
+    dur = MODE_DURATIONS[n]
+    model = fa.ArmModel(n_modes=n)
+    plant = fa.FlexiblePlant(model)
+    ol = fa.OpenLoop([0.0, 0.2, 0.4], [0.05, -0.05, 0.0], model, TS)
+    fa.simulate(plant, ol, 0.002)
+    r_ol, t_ol = timed(lambda: fa.simulate(plant, ol, dur), reps)
+    return {"n": n, "simulated_s": dur, "max_frequency_rad_s": model.max_frequency,
+            "substeps": r_ol.substeps,
+            "mass_points": int(np.asarray(model.kernel_points[0]).size),
+            "openloop_per_simulated_s": scaled(t_ol, dur),
+            "openloop_per_substep_us": t_ol["median_s"] / dur / (r_ol.substeps / TS) * 1e6,
+            "ns_per_rhs_eval": t_ol["median_s"] / (round(dur / TS) * r_ol.substeps * 4) * 1e9}
+
+
+def bench_modes(reps, ns=(1, 2, 4, 8, 12)):
+    """Open loop (torque pulses from rest) per n; short runs for large n, scaled per second.
+
+    The composite is not designed per n: its discrete fast LQR is not available for every n
+    (the fast subsystem is not controllable at n = 12) and the cost of the plant path is what
+    grows with n.
+    """
+    rows = [_bench_one_n(n, reps) for n in ns]
+    base = rows[0]
+    for row in rows:
+        row["per_substep_vs_n1"] = row["openloop_per_substep_us"] / base["openloop_per_substep_us"]
+    # linear in n after the step size: per-substep cost / n must not grow from n = 2 on
+    per_n = [r["openloop_per_substep_us"] / r["n"] for r in rows]
+    linear = all(per_n[i + 1] <= per_n[i] * 1.15 for i in range(1, len(per_n) - 1))
+    return {"rows": rows, "no_worse_than_linear_after_step": linear,
+            "per_substep_us_per_mode": per_n}
+
+
+def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
+    """ns per plant RHS evaluation of the raw compiled RK4 (no loop, no controller, no
+    recording), for the default "stiffened" model (foreshortening point sums) and the
+    quadratic "paper" model.  Uses the private kernel ``_plant_kernel.rk4_steps``; returns
+    the error text if its signature has changed."""
+    from flexarm import _plant_kernel as pk
+
+    rows = []
+    try:
+        for nl in ("stiffened", "paper"):
+            for n in ns:
+                model = fa.ArmModel(n_modes=n, nonlinearity=nl)
+                arrays = fa.FlexiblePlant(model).arrays()
+                d = disturbance()
+                x = model.rest_state()
+                x[model.layout.dtheta_J] = 1.0
+                x[2] = 1e-3
+                work = np.empty((5, x.size))
+                pk.rk4_steps(0.0, x.copy(), 0.1, 1e-6, 10, *arrays, d.kernel(), d.entry_code,
+                             work)
+                steps = max(200, int(2e4 / (1 + n * n * (nl == "stiffened"))))
+                ts = []
+                for _ in range(reps):
+                    xx = x.copy()
+                    t0 = time.perf_counter()
+                    pk.rk4_steps(0.0, xx, 0.1, 1e-6, steps, *arrays, d.kernel(), d.entry_code,
+                                 work)
+                    ts.append((time.perf_counter() - t0) / (4 * steps) * 1e9)
+                rows.append({"nonlinearity": nl, "n": n, "rk4_steps": steps,
+                             "ns_per_rhs_median": statistics.median(ts),
+                             "ns_per_rhs_min": min(ts), "ns_per_rhs_max": max(ts),
+                             "reps": reps})
+    except Exception as e:  # the kernel is private and may change
+        return {"rows": rows, "error": f"{type(e).__name__}: {e}"}
+    return {"rows": rows}
+
+
+# --- 4: controller step latency ------------------------------------------------------------
+def _numba_step_loop():
+    from numba import njit
+
+    from flexarm._control_kernel import control_step
+
+    @njit(cache=False)
+    def loop(ys, ts, refs, cp, cs, kf, aq, tab, grid, rules, centres, half_width):
+        acc = 0.0
+        for i in range(ys.shape[0]):
+            acc += control_step(ts[i], ys[i], refs[i, 0], refs[i, 1], refs[i, 2], cp, cs, kf,
+                                aq, tab, grid, rules, centres, half_width)
+        return acc
+
+    return loop
+
+
+def bench_step(calls=20000, batch=100):
+    from flexarm import _control_kernel as ck
+
+    model = fa.ArmModel(n_modes=2)
+    x0 = on_reference_state(model)
+    res = fa.simulate(fa.FlexiblePlant(model), composite(model), 1.0, disturbance(), x0=x0)
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, res.y.shape[0], calls)
+    ys = np.ascontiguousarray(res.y[idx])       # realistic measured states of the run
+    ts = np.ascontiguousarray(res.t[idx])
+    c = composite(model)
+    c.reset()
+    c.step(0.0, ys[0])
+    lat = np.empty(calls)
+    for i in range(calls):
+        t0 = time.perf_counter_ns()
+        c.step(ts[i], ys[i])
+        lat[i] = time.perf_counter_ns() - t0
+    py = {"median_us": float(np.median(lat)) / 1e3, "p99_us": float(np.percentile(lat, 99)) / 1e3,
+          "min_us": float(lat.min()) / 1e3, "calls": calls}
+    # compiled step from a numba loop: per-call time of batches of `batch` calls
+    loop = _numba_step_loop()
+    cp, cs, kf, aq, tab, grid = c.kernel()
+    refs = np.asarray(c.reference(ts))
+    if refs.shape != (calls, 3):                 # Reference.__call__ puts (r, dr, ddr) first
+        refs = refs.reshape(3, calls).T
+    refs = np.ascontiguousarray(refs)
+    args = (cp, cs, kf, aq, tab, grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
+    loop(ys[:batch], ts[:batch], refs[:batch], *args)           # compile
+    per = []
+    for j in range(calls // batch):
+        s = slice(j * batch, (j + 1) * batch)
+        t0 = time.perf_counter_ns()
+        loop(ys[s], ts[s], refs[s], *args)
+        per.append((time.perf_counter_ns() - t0) / batch)
+    per = np.array(per)
+    nb = {"median_us": float(np.median(per)) / 1e3, "p99_us": float(np.percentile(per, 99)) / 1e3,
+          "min_us": float(per.min()) / 1e3, "calls": calls, "batch": batch,
+          "note": "per-call time of batches of compiled calls (includes one dispatch per batch)"}
+    # in-loop estimate: closed loop composite minus open loop, per sample, same plant path
+    plant = fa.FlexiblePlant(model)
+    ol = fa.OpenLoop([0.0], [0.0], model, TS)
+    fa.simulate(plant, ol, 0.01)
+    _, t_ol = timed(lambda: fa.simulate(plant, ol, 2.0, disturbance(), x0=x0), 5)
+    _, t_c = timed(lambda: fa.simulate(plant, c, 2.0, disturbance(), x0=x0), 5)
+    inloop = (t_c["min_s"] - t_ol["min_s"]) / round(2.0 / TS) * 1e6
+    return {"python_step": py, "compiled_step_numba_loop": nb,
+            "in_loop_estimate_us": inloop,
+            "in_loop_note": "(composite loop - open loop) / samples, best of 5 two-second runs; "
+                            "noisy, can be near zero"}
+
+
+# --- 5: reproduce and modes, cold and warm -------------------------------------------------
+def _run_cli(args, env, cwd):
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(args, env=env, cwd=cwd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "returncode": p.returncode,
+            "stderr_tail": p.stderr[-400:] if p.returncode else ""}
+
+
+def bench_cli(do_reproduce, modes_reps=3):
+    exe = str(Path(sys.executable).parent / "flexarm")
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="flexarm-bench-") as tmp:
+        tmp = Path(tmp)
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba-cache"), MPLBACKEND="Agg")
+        # flexarm modes, first with the empty cache: it should not compile anything
+        modes = [_run_cli([exe, "modes"], env, tmp) for _ in range(modes_reps)]
+        cache_files = list((tmp / "numba-cache").rglob("*.nbi"))
+        probe = subprocess.run(
+            [sys.executable, "-c",
+             "import sys, contextlib, io\nfrom flexarm.cli import main\n"
+             "with contextlib.redirect_stdout(io.StringIO()):\n    main(['modes'])\n"
+             "print(int('numba' in sys.modules))"],
+            env=env, cwd=tmp, capture_output=True, text=True)
+        imp = subprocess.run([sys.executable, "-c", "import time; t = time.perf_counter(); "
+                              "import numba; print(time.perf_counter() - t)"],
+                             env=env, cwd=tmp, capture_output=True, text=True)
+        out["numba_import_s"] = float(imp.stdout.strip() or "nan")
+        out["modes"] = {**stats([m["wall_s"] for m in modes]),
+                        "cpu_median_s": statistics.median(m["cpu_s"] for m in modes),
+                        "returncode": modes[0]["returncode"],
+                        "numba_imported": probe.stdout.strip() == "1",
+                        "cache_files_written": len(cache_files)}
+        if do_reproduce:
+            cold = _run_cli([exe, "reproduce", "--out", str(tmp / "cold")], env, tmp)
+            n_cache = len(list((tmp / "numba-cache").rglob("*.nbi")))
+            warm = _run_cli([exe, "reproduce", "--out", str(tmp / "warm")], env, tmp)
+            out["reproduce"] = {"cold": cold, "warm": warm, "cache_index_files": n_cache,
+                                "reps": 1,
+                                "jit_cost_s": cold["wall_s"] - warm["wall_s"]}
+    return out
+
+
+# --- 6: peak memory of a 60 s run at 1 kHz -------------------------------------------------
+MEM_SCRIPT = r"""
+import json, resource, sys, tracemalloc
+sys.path.insert(0, sys.argv[1])
+import flexarm as fa
+from run import composite, disturbance, on_reference_state
+model = fa.ArmModel(n_modes=2)
+plant = fa.FlexiblePlant(model)
+x0 = on_reference_state(model)
+fa.simulate(plant, composite(model), 0.01, disturbance(), x0=x0)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+tracemalloc.start()
+res = fa.simulate(plant, composite(model), 60.0, disturbance(), x0=x0,
+                  recorder=fa.Recorder(1000.0))
+cur, peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"status": res.status, "records": int(res.t.size),
+                  "result_MB": (res.t.nbytes + res.y.nbytes + res.tau.nbytes
+                                + res.ref.nbytes) / 1e6,
+                  "tracemalloc_peak_MB": peak / 1e6, "tracemalloc_retained_MB": cur / 1e6,
+                  "maxrss_before_MB": before / 1024, "maxrss_after_MB": after / 1024,
+                  "maxrss_growth_MB": (after - before) / 1024}))
+"""
+
+
+def bench_memory():
+    p = subprocess.run([sys.executable, "-c", MEM_SCRIPT, str(HERE)], capture_output=True,
+                       text=True, cwd=ROOT)
+    if p.returncode:
+        return {"error": p.stderr[-400:]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+# --- report --------------------------------------------------------------------------------
+def fmt_t(st, scale=1.0, unit="s", spec=".4g"):
+    return (f"{st['median_s'] * scale:{spec}} {unit} "
+            f"[{st['min_s'] * scale:{spec}}, {st['max_s'] * scale:{spec}}]")
+
+
+def met(ok):
+    return "met" if ok else "NOT met"
+
+
+def report(r):
+    cl, st, mo, cli, mem = r["closed_loop"], r["step"], r["modes"], r["cli"], r["memory"]
+    ag = cl["agreement"]
+    agree_ok = ag["theta_J_rel_to_peak"] < 1e-6 and ag["u_tip_rel_to_peak"] < 1e-6
+    tg = {
+        "speedup >= 50x with agreeing results":
+            cl["speedup"] >= TARGETS["speedup_vs_reference"] and agree_ok,
+        ">= 100x real time warm": cl["real_time_factor"] >= TARGETS["real_time_factor"],
+        "composite step <= 10 us median (compiled)":
+            st["compiled_step_numba_loop"]["median_us"] <= TARGETS["composite_step_median_us"],
+        "composite step <= 10 us median (Python-level step)":
+            st["python_step"]["median_us"] <= TARGETS["composite_step_median_us"],
+        "cost no worse than linear in n after the step size":
+            mo["no_worse_than_linear_after_step"],
     }
-    (HERE / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    r = results["openloop_flexible_n2"]
-    md = ["# flexarm benchmarks", "", f"Machine: {results['cores']} cores.", "",
-          "| case | ours median [s] | reference median [s] | speedup | real-time factor |",
+    if "reproduce" in cli:
+        rp = cli["reproduce"]
+        tg["reproduce <= 20 s cold"] = (rp["cold"]["returncode"] == 0
+                                        and rp["cold"]["wall_s"] <= TARGETS["reproduce_cold_s"])
+        tg["reproduce <= 8 s warm"] = (rp["warm"]["returncode"] == 0
+                                       and rp["warm"]["wall_s"] <= TARGETS["reproduce_warm_s"])
+    r["targets"] = {k: bool(v) for k, v in tg.items()}
+    L = ["# flexarm benchmarks", "",
+         f"Machine: {r['cores']} cores (os.cpu_count()), {r['platform']}, Python "
+         f"{r['python']}, numba {r['numba']}. Run at {r['date']}, total {r['total_s']:.0f} s.",
+         "Timings are median [min, max] of the stated repetitions, all measured in this one "
+         "run; the machine may be shared, so compare the ratios rather than absolute times.",
+         "", "## Targets", "", "| target | result | |", "|---|---|---|"]
+    vals = {
+        "speedup >= 50x with agreeing results":
+            f"{cl['speedup']:.0f}x, theta_J rel. diff {ag['theta_J_rel_to_peak']:.1e}",
+        ">= 100x real time warm": f"{cl['real_time_factor']:.1f}x",
+        "composite step <= 10 us median (compiled)":
+            f"{st['compiled_step_numba_loop']['median_us']:.3f} us",
+        "composite step <= 10 us median (Python-level step)":
+            f"{st['python_step']['median_us']:.2f} us",
+        "cost no worse than linear in n after the step size":
+            "per-substep cost / n: " + ", ".join(
+                f"{v:.2f}" for v in mo["per_substep_us_per_mode"]) + " us",
+    }
+    if "reproduce" in cli:
+        vals["reproduce <= 20 s cold"] = f"{cli['reproduce']['cold']['wall_s']:.1f} s"
+        vals["reproduce <= 8 s warm"] = f"{cli['reproduce']['warm']['wall_s']:.1f} s"
+    for k, ok in tg.items():
+        L.append(f"| {k} | {vals[k]} | {met(ok)} |")
+    L += ["", "## Full flexible closed loop against the reference", "", cl["case"] + ", "
+          f"initial state on the reference (dtheta_J = 4 pi, dtheta_M = N 4 pi), "
+          f"{cl['substeps']} RK4 substeps per sample (h = {TS / cl['substeps'] * 1e6:.1f} us).",
+          "",
+          "| | simulated | wall, median [min, max] | per simulated second | real-time factor |",
           "|---|---|---|---|---|",
-          f"| open loop, flexible n=2, {dur:g} s, Ts 1 ms, {n_sub} RK4 substeps | "
-          f"{r['ours']['median_s']:.4f} | {r['reference']['median_s']:.3f} | "
-          f"{r['speedup']:.0f}x | {r['real_time_factor']:.0f}x |", "",
-          f"Results agree: final states differ by at most {agree:.2e}.", ""]
-    (HERE / "results.md").write_text("\n".join(md))
-    print("\n".join(md))
+          f"| flexarm (compiled loop) | {cl['simulated_s']:g} s | {fmt_t(cl['ours'])} | "
+          f"{fmt_t(cl['ours_per_simulated_s'])} | {cl['real_time_factor']:.1f}x |",
+          f"| reference (numpy RHS + RK4 in Python) | {cl['reference_simulated_s']:g} s | "
+          f"{fmt_t(cl['reference'])} | {fmt_t(cl['reference_per_simulated_s'])} | "
+          f"{cl['reference_real_time_factor']:.3f}x |", "",
+          f"Speedup (per simulated second): **{cl['speedup']:.0f}x**. The reference is slow, so it "
+          f"runs over the first {cl['reference_simulated_s']:g} s only and its time is scaled "
+          "per simulated second. Its torque comes from the same controller object's "
+          "Python-level `step(t, y)` (one call per sample; the law itself is the compiled "
+          "`control_step`), so the comparison isolates the plant integration and the loop.",
+          f"Cost per RHS evaluation: flexarm {cl['ours_ns_per_rhs_eval']:.0f} ns (includes the "
+          f"loop and the controller), reference {cl['reference_us_per_rhs_eval']:.1f} us.", "",
+          f"Agreement over the common {ag['window_s']:g} s, at the 1 kHz samples: max |theta_J "
+          f"difference| = {ag['theta_J_max_abs_diff_rad']:.2e} rad "
+          f"({ag['theta_J_rel_to_peak']:.1e} of the peak {ag['theta_J_peak_rad']:.3f} rad); "
+          f"max |u_tip difference| = {ag['u_tip_max_abs_diff_m']:.2e} m "
+          f"({ag['u_tip_rel_to_peak']:.1e} of the peak {ag['u_tip_peak_m'] * 1e3:.1f} mm); "
+          f"max |torque difference| = {ag['tau_max_abs_diff_Nm']:.1e} N m.", ""]
+    ol = r["openloop_n2"]
+    L += [f"Open loop (torque pulses), n = 2, {ol['simulated_s']:g} s: "
+          f"{fmt_t(ol['ours'])}, {ol['real_time_factor']:.0f}x real time, "
+          f"{ol['speedup']:.0f}x the reference (run over {ol['reference_simulated_s']:g} s); "
+          f"states differ by at most {ol['state_max_abs_diff']:.1e}.", "",
+          "## Cost against the number of modes", "",
+          "Open loop (torque pulses from rest), flexible plant; runs of "
+          + ", ".join(f"{d:g} s (n = {n})" for n, d in MODE_DURATIONS.items())
+          + ", scaled per simulated second. Substeps follow from the fastest mode "
+          "(omega_max h <= 0.25). The composite is not designed per n (its discrete fast LQR "
+          "fails at n = 12: fast subsystem not controllable).", "",
+          "| n | omega_max [rad/s] | substeps | mass points | open loop per sim. s | "
+          "per substep [us] | per substep / n [us] | per RHS [ns] |",
+          "|---|---|---|---|---|---|---|---|"]
+    for row, pn in zip(mo["rows"], mo["per_substep_us_per_mode"], strict=True):
+        L.append(f"| {row['n']} | {row['max_frequency_rad_s']:.0f} | {row['substeps']} | "
+                 f"{row['mass_points']} | {fmt_t(row['openloop_per_simulated_s'])} | "
+                 f"{row['openloop_per_substep_us']:.2f} | {pn:.2f} | "
+                 f"{row['ns_per_rhs_eval']:.0f} |")
+    prof = r["rhs_profile"]
+    L += ["", "Profile: ns per RHS evaluation of the raw compiled RK4 (`_plant_kernel.rk4_steps`, "
+          "no loop / controller / recording), median [min, max] of 5:", "",
+          "| n | stiffened (default) [ns] | paper (quadratic) [ns] |", "|---|---|---|"]
+    by = {(row["nonlinearity"], row["n"]): row for row in prof["rows"]}
+    for n in sorted({row["n"] for row in prof["rows"]}):
+        cells = []
+        for nl in ("stiffened", "paper"):
+            row = by.get((nl, n))
+            cells.append(f"{row['ns_per_rhs_median']:.0f} [{row['ns_per_rhs_min']:.0f}, "
+                         f"{row['ns_per_rhs_max']:.0f}]" if row else "-")
+        L.append(f"| {n} | {cells[0]} | {cells[1]} |")
+    if "error" in prof:
+        L.append(f"\nprofile stopped: {prof['error']}")
+    py, nb = st["python_step"], st["compiled_step_numba_loop"]
+    L += ["", "Linear in n after the step size: the per-substep cost divided by n must not grow "
+          f"from n = 2 on (15 % noise allowance): {met(mo['no_worse_than_linear_after_step'])}.",
+          "", "## Controller step latency (composite, n = 2)", "",
+          "| path | median [us] | p99 [us] | min [us] | calls |", "|---|---|---|---|---|",
+          f"| Python-level `step(t, y)` (perf_counter_ns per call) | {py['median_us']:.2f} | "
+          f"{py['p99_us']:.2f} | {py['min_us']:.2f} | {py['calls']} |",
+          f"| compiled `control_step` from a numba loop (per call, batches of {nb['batch']}) | "
+          f"{nb['median_us']:.3f} | {nb['p99_us']:.3f} | {nb['min_us']:.3f} | {nb['calls']} |",
+          "", f"In-loop estimate (composite closed loop minus open loop, per sample): "
+          f"{st['in_loop_estimate_us']:.2f} us (best of 5 two-second runs each; within the "
+          "noise of a shared machine, so it can come out negative: read it as "
+          "'a few us at most').", ""]
+    md = cli["modes"]
+    L += ["## Command line, cold and warm numba cache", "",
+          "Subprocesses of the installed `flexarm`, `NUMBA_CACHE_DIR` set to a fresh empty "
+          "directory (cold) and reused (warm). One repetition each for `reproduce`.", "",
+          "| command | wall [s] | CPU [s] | exit |", "|---|---|---|---|",
+          f"| `flexarm modes` (x{md['reps']}) | {fmt_t(md, spec='.3f')} | "
+          f"{md['cpu_median_s']:.2f} | {md['returncode']} |"]
+    if "reproduce" in cli:
+        rp = cli["reproduce"]
+        L += [f"| `flexarm reproduce`, cold cache | {rp['cold']['wall_s']:.1f} | "
+              f"{rp['cold']['cpu_s']:.1f} | {rp['cold']['returncode']} |",
+              f"| `flexarm reproduce`, warm cache | {rp['warm']['wall_s']:.1f} | "
+              f"{rp['warm']['cpu_s']:.1f} | {rp['warm']['returncode']} |", "",
+              f"JIT cost of `reproduce` (cold - warm wall): {rp['jit_cost_s']:.1f} s."]
+    L += ["", f"`flexarm modes` imports numba: {md['numba_imported']}; numba cache index files "
+          f"it wrote into the empty cache: {md['cache_files_written']} (no JIT cost when 0); "
+          f"`import numba` alone takes {cli['numba_import_s']:.2f} s here.",
+          "", "## Peak memory: 60 s closed loop recorded at 1 kHz", ""]
+    if "error" in mem:
+        L.append(f"failed: {mem['error']}")
+    else:
+        L += [f"Composite on the flexible plant (n = 2), {mem['records']} records, status "
+              f"{mem['status']}: result arrays {mem['result_MB']:.1f} MB; tracemalloc peak of the "
+              f"`simulate` call {mem['tracemalloc_peak_MB']:.1f} MB (retained "
+              f"{mem['tracemalloc_retained_MB']:.1f} MB); max RSS {mem['maxrss_before_MB']:.0f} "
+              f"MB before, {mem['maxrss_after_MB']:.0f} MB after (growth "
+              f"{mem['maxrss_growth_MB']:.1f} MB), in a fresh subprocess."]
+    L.append("")
+    return "\n".join(L)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions, no reproduce")
+    a = ap.parse_args(argv)
+    import numba
+
+    t_start = time.perf_counter()
+    reps = 3 if a.quick else 5
+    r = {"cores": os.cpu_count(), "platform": platform.platform(),
+         "python": platform.python_version(), "numba": numba.__version__,
+         "date": time.strftime("%Y-%m-%d %H:%M:%S"), "targets_spec": TARGETS}
+    sections = [("closed_loop", lambda: bench_closed_loop(reps, 1 if a.quick else 3)),
+                ("openloop_n2", lambda: bench_openloop_n2(reps)),
+                ("modes", lambda: bench_modes(2 if a.quick else 3)),
+                ("rhs_profile", bench_rhs_profile),
+                ("step", bench_step),
+                ("memory", bench_memory),
+                ("cli", lambda: bench_cli(not a.quick))]
+    for key, fn in sections:
+        t0 = time.perf_counter()
+        r[key] = fn()
+        print(f"[bench] {key}: {time.perf_counter() - t0:.1f} s", flush=True)
+    r["total_s"] = time.perf_counter() - t_start
+    md = report(r)
+    (HERE / "results.json").write_text(json.dumps(r, indent=2, default=float) + "\n")
+    (HERE / "results.md").write_text(md)
+    print(md)
 
 
 if __name__ == "__main__":
