@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
+
 # slow-law codes
 SLOW_NONE, SLOW_OPENLOOP, SLOW_SMC, SLOW_FSMC, SLOW_PD, SLOW_CT = range(6)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
 from ._control_kernel import control_step
 from ._plant_kernel import rk4_steps
 

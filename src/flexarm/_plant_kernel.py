@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
+
 # indices into the scalar parameter array ``sp``
 SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH, SP_EXACT = range(10)
 SP_SIZE = 10
