@@ -56,7 +56,7 @@ def _reference_loop(plant, controller, duration):
 
     # the kernel right-hand side used here is the model's (readable) one
     x_test = np.linspace(-0.3, 0.4, ns) * np.array([100, 1, 0.01, 0.001, 100, 1, 0.1, 0.01])
-    np.testing.assert_allclose(f(0.0, x_test, 0.02), MODEL.rhs(0.0, x_test, 0.02),
+    np.testing.assert_allclose(f(0.0, x_test, 0.02), plant.model.rhs(0.0, x_test, 0.02),
                                rtol=1e-12, atol=1e-9)
     Ts = controller.sample_time
     n = round(duration / Ts)
@@ -83,14 +83,17 @@ def _errors(res, X):
     return e_th, e_u
 
 
-@pytest.fixture(scope="module")
-def open_loop_case():
+# open loop on the paper model and on the default (consistent stiffened) model
+@pytest.fixture(scope="module", params=["paper", "stiffened"])
+def open_loop_case(request):
+    model = MODEL if request.param == "paper" else ArmModel(n_modes=2)
+    plant = FlexiblePlant(model)
     Ts = 1e-3
     t = np.arange(0.0, 1.0, Ts)
     tau = 0.02 * np.sin(2 * np.pi * 2.0 * t) * (t < 0.5)  # then free vibration
-    ctrl = OpenLoop(t, tau, MODEL, sample_time=Ts)
-    X, torques = _reference_loop(PLANT, ctrl, 1.0)
-    return ctrl, X, torques
+    ctrl = OpenLoop(t, tau, model, sample_time=Ts)
+    X, torques = _reference_loop(plant, ctrl, 1.0)
+    return ctrl, X, torques, plant
 
 
 @pytest.fixture(scope="module")
@@ -102,17 +105,18 @@ def composite_case():
     return ctrl, X, torques
 
 
-def _run(ctrl, duration, omega_h):
-    res = simulate(PLANT, ctrl, duration, integrator=RK4(omega_h=omega_h),
+def _run(ctrl, duration, omega_h, plant=PLANT):
+    res = simulate(plant, ctrl, duration, integrator=RK4(omega_h=omega_h),
                    recorder=Recorder(1.0 / ctrl.sample_time))
     assert res.success, res.message
     return res
 
 
 def test_open_loop_rk4_against_dop853(open_loop_case):
-    """Open loop: the default step is accurate to 1e-7 of peak (measured 4.2e-8)."""
-    ctrl, X, torques = open_loop_case
-    res = _run(ctrl, 1.0, 0.25)
+    """Open loop: the default step is accurate to 1e-7 of peak (measured 4.2e-8 on the
+    paper model), on the paper and on the default stiffened model."""
+    ctrl, X, torques, plant = open_loop_case
+    res = _run(ctrl, 1.0, 0.25, plant)
     assert res.substeps == 21
     np.testing.assert_array_equal(res.tau[:-1], torques)
     assert np.abs(X[:, 1]).max() > 0.3 and np.abs(MODEL.tip_deflection(X)).max() > 0.02
@@ -121,7 +125,7 @@ def test_open_loop_rk4_against_dop853(open_loop_case):
     assert e_u < 1e-7
     # halving the step: fourth-order convergence (measured ratio 16.3), so the error is
     # RK4's and not the reference's
-    e_th2, e_u2 = _errors(_run(ctrl, 1.0, 0.125), X)
+    e_th2, e_u2 = _errors(_run(ctrl, 1.0, 0.125, plant), X)
     assert e_th / e_th2 > 10 and e_u / e_u2 > 10
 
 

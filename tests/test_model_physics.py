@@ -25,6 +25,7 @@ from flexarm import (
     OpenLoop,
     simulate,
 )
+from lagrange_util import numeric_accelerations
 
 # Table I with every optional effect switched on (damping, tip rotary inertia)
 DAMPED = TABLE_I.replace(modal_damping=(0.01, 0.03), joint_damping=0.05, motor_damping=1e-4,
@@ -358,15 +359,7 @@ def _sympy_accelerations(model):
         num[sym] = float((d1[i] * d1[j]) @ ws)
     for it in M.atoms(sp.Integral) | f.atoms(sp.Integral):
         num[it] = _numeric_integral(it, m)
-    args = [*Q, *V, s["tauM"], s["tauJ"]]
-    fM = sp.lambdify(args, M.xreplace(num), "numpy")
-    ff = sp.lambdify(args, f.xreplace(num), "numpy")
-
-    def acc(x, tau_M, tau_J):
-        a = [*x, tau_M, tau_J]
-        return np.linalg.solve(np.array(fM(*a), float), np.array(ff(*a), float).ravel())
-
-    return acc
+    return numeric_accelerations(M, f, [*Q, *V, s["tauM"], s["tauJ"]], num)
 
 
 @pytest.mark.parametrize("nonlinearity", NONLINEARITIES)
@@ -683,3 +676,13 @@ def test_energy_parts():
     assert model.energy(x) == pytest.approx(T + V, rel=1e-13)
     v = x[5:]
     assert 0.5 * v @ model.mass_matrix(x) @ v == pytest.approx(T, rel=1e-13)
+
+
+def test_free_chain_keeps_an_unstable_mode_above_the_softening_limit():
+    # paper model at 25 rad/s > omega_1 = 19.8 rad/s: the first modal stiffness is negative;
+    # the rigid-body mode (not the unstable one) is the one left out
+    m = ArmModel(n_modes=2, nonlinearity="paper")
+    f = m.chain_frequencies(hub_speed=25.0)
+    assert len(f) == 3
+    assert f[0] < -1.0  # reported as a negative (imaginary) frequency
+    assert f[1] == pytest.approx(m.chain_frequencies()[1], rel=0.02)

@@ -23,6 +23,7 @@ from scipy.linalg import eigh
 
 from flexarm import NONLINEARITIES, RK4, TABLE_I, ArmModel, FlexiblePlant, OpenLoop, simulate
 from flexarm.model import compressed_points, foreshortening_points, slope_integral
+from lagrange_util import numeric_accelerations
 
 # every optional effect on: damping, tip rotary inertia
 DAMPED = TABLE_I.replace(modal_damping=0.01, joint_damping=0.05, motor_damping=1e-4,
@@ -387,15 +388,7 @@ def _sympy_accelerations(model):
         num[s["dL"][i]] = float(modes.shape(p.length, 1)[i])
     for key, sym in integrals.items():
         num[sym] = float(np.prod([values[k] for k in key], axis=0) @ m)
-    args = [*Q, *V, s["tauM"], s["tauJ"]]
-    fM = sp.lambdify(args, M.xreplace(num), "numpy")
-    ff = sp.lambdify(args, f.xreplace(num), "numpy")
-
-    def acc(state, tau_M, tau_J):
-        a = [*state, tau_M, tau_J]
-        return np.linalg.solve(np.array(fM(*a), float), np.array(ff(*a), float).ravel())
-
-    return acc
+    return numeric_accelerations(M, f, [*Q, *V, s["tauM"], s["tauJ"]], num)
 
 
 @pytest.mark.parametrize("n", [1, 2])

@@ -536,9 +536,11 @@ class ArmModel:
         if motor_locked:
             M, K = M[1:, 1:], K[1:, 1:]
         w2 = scipy.linalg.eigh(K, M, eigvals_only=True)
-        w2 = np.sort(w2)
         if not motor_locked:
-            w2 = w2[1:]  # rigid-body mode
+            # the rigid-body mode is the eigenvalue nearest zero, not the smallest: above
+            # the paper model's softening limit a flexible mode goes negative (unstable)
+            w2 = np.delete(w2, np.argmin(np.abs(w2)))
+        w2 = np.sort(w2)
         return np.sign(w2) * np.sqrt(np.abs(w2))
 
     @cached_property
