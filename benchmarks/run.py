@@ -27,11 +27,13 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import flexarm as fa  # noqa: E402
-from flexarm.reproduce import PAPER, _retuned  # noqa: E402
+from flexarm.reproduce import PAPER  # noqa: E402
 from reference_impl import reference_closed_loop, reference_openloop  # noqa: E402
 
 TS = PAPER["sample_time"]
-R_FAST = 1e4          # the R that `flexarm reproduce` selects for n = 2 (RETUNED)
+# the re-tuned design of `flexarm reproduce` (n = 2), reused as is for the other n
+DESIGN = fa.design_flexible(fa.ArmModel(n_modes=2), PAPER["sample_time"])
+R_FAST = DESIGN.R
 TARGETS = {"speedup_vs_reference": 50.0, "real_time_factor": 100.0,
            "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0}
 
@@ -65,8 +67,8 @@ def on_reference_state(model):
 
 
 def composite(model):
-    return _retuned(model, fa.Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"]),
-                    True, R_FAST)
+    return DESIGN.composite(model, fa.Sine(PAPER["reference_amplitude"],
+                                           PAPER["reference_frequency"]))
 
 
 def disturbance():

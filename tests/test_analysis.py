@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 import flexarm as fa
-from flexarm.analysis import controller_gain, pole_summary, sampled_closed_loop
+from flexarm import _control_kernel as ck
+from flexarm.analysis import (
+    controller_gain,
+    controller_linearization,
+    pole_summary,
+    sampled_closed_loop,
+)
 
 
 @pytest.fixture(scope="module")
@@ -54,3 +60,51 @@ def test_paper_fast_gain_unstable_at_1ms(model):
                      fa.FastFeedback.lqr(m))
     _, z = sampled_closed_loop(m, c)
     assert np.abs(z).max() > 1.0
+
+
+def test_fuzzy_memory_linearisation_by_hand():
+    """The fuzzy law's memory: F_m on s_prev and the filter pole, against the formulas.
+
+    Inside the universes, with s = 0 and ds varying alone, Delta rho is linear in ds with
+    slope c = d Delta rho / d ds_n (read from fuzzy_delta_rho), so
+    tau = (M_s/N) k_u c k_ds ds_f with ds_f = a ds_f,prev + (1 - a)(s - s_prev)/Ts.
+    """
+    m = fa.ArmModel(n_modes=2)
+    Ts, wc, kds, ku = 1e-3, 20.0, 0.05, 16.5
+    c = fa.FuzzySMC(m, fa.NoReference(), lam=10.0, rho=2.0, input_gain_s=1.0,
+                    input_gain_ds=kds, output_gain=ku, ds_filter=wc, sample_time=Ts)
+    Fx, Fm, Gx, Gm = controller_linearization(c, m)
+    a = np.exp(-wc * Ts)
+    h = 1e-6
+    slope = float(fa.fuzzy_delta_rho(0.0, h)) / h
+    ms, N = m.slow_inertia, m.params.gear_ratio
+    mem = list(ck.CS_MEMORY)
+    i_prev, i_f = mem.index(ck.CS_SPREV), mem.index(ck.CS_DSF)
+    # tau depends on s_prev through ds_f: d tau / d s_prev = -(M_s/N) k_u c k_ds (1 - a)/Ts
+    assert -Fm[i_prev] == pytest.approx(-ms / N * ku * slope * kds * (1 - a) / Ts, rel=1e-5)
+    assert -Fm[i_f] == pytest.approx(ms / N * ku * slope * kds * a, rel=1e-5)
+    assert Gm[i_f, i_f] == pytest.approx(a, rel=1e-6)
+    # the next s_prev is this sample's s = de + lam e
+    assert Gx[i_prev, 1] == pytest.approx(10.0, rel=1e-6)
+    assert Gx[i_prev, m.layout.dtheta_J] == pytest.approx(1.0, rel=1e-6)
+
+
+def test_relay_has_no_small_signal_gain():
+    m = fa.ArmModel(n_modes=2)
+    relay = fa.SMC(m, fa.NoReference(), 10.0, 22.0)      # pure sgn
+    layer = fa.SMC(m, fa.NoReference(), 10.0, 0.0)       # no switching at all
+    np.testing.assert_allclose(controller_gain(relay, m), controller_gain(layer, m), atol=1e-9)
+
+
+def test_raw_ds_destabilises_the_flexible_composite_and_the_filter_cures_it():
+    # docs/flexible-design-notes.md: the fuzzy ds channel on the raw difference of the hub
+    # rate feeds the hub acceleration back; low-passed at omega_1 the loop is stable
+    m = fa.ArmModel(n_modes=2)
+    d = fa.design_flexible(m)
+    fast = d.fast(m)
+    kw = dict(lam=d.lam, rho=d.rho, disturbance_bound=d.disturbance_bound, xi=d.xi,
+              s_gain=d.s_gain)
+    raw = fa.Composite(fa.FuzzySMC.design(m, None, **kw), fast)
+    filt = fa.Composite(fa.FuzzySMC.design(m, None, ds_filter=d.ds_filter, **kw), fast)
+    assert np.abs(sampled_closed_loop(m, raw)[1]).max() > 1.5
+    assert np.abs(sampled_closed_loop(m, filt)[1]).max() < 1.0

@@ -164,6 +164,29 @@ def test_fuzzy_smc_additive_small_s():
         s_prev = s
 
 
+
+def test_fuzzy_smc_filtered_ds():
+    """ds_filter = w_c: ds_f,k = a ds_f,k-1 + (1 - a)(s_k - s_k-1)/Ts, a = exp(-w_c Ts)."""
+    wc = 20.0
+    c = _fsmc(input_gain_s=90.0, input_gain_ds=0.07, ds_filter=wc)
+    c.reset()
+    Ts = c.sample_time
+    a = np.exp(-wc * Ts)
+    t = 0.4
+    s_prev, dsf = None, 0.0
+    for k, (de_, e_) in enumerate([(1e-3, -2e-4), (-4e-3, -1e-4), (2e-3, 1e-4)]):
+        tk = t + k * Ts
+        r, dr, ddr = ref(tk)
+        y = meas(r + e_, dr + de_)
+        e, de = y[1] - r, y[5] - dr
+        s = de + 30.0 * e
+        dsf = 0.0 if s_prev is None else a * dsf + (1 - a) * (s - s_prev) / Ts
+        d = float(fuzzy_delta_rho(90.0 * s, 0.07 * dsf))
+        expected = MS / N * (ddr - 30.0 * de - 2.0 * sgn(s) + 16.5 * d)
+        assert c.step(tk, y) == pytest.approx(expected, rel=RTOL)
+        s_prev = s
+    assert c.settings()["ds_filter"] == wc
+
 def test_fuzzy_smc_adaptive():
     gamma, rmin, rmax, rho0 = 300.0, 0.5, 2.6, 2.0
     c = _fsmc("adaptive", adaptation_rate=gamma, rho_min=rmin, rho_max=rmax, rho=rho0)
@@ -346,6 +369,7 @@ BAD = [
     ("controller.rho", lambda: FuzzySMC(MODEL, REF, rho=-1.0)),
     ("controller.rho_max", lambda: FuzzySMC(MODEL, REF, rho_min=5.0, rho_max=1.0)),
     ("controller.adaptation_rate", lambda: FuzzySMC(MODEL, REF, adaptation_rate=-1.0)),
+    ("controller.ds_filter", lambda: FuzzySMC(MODEL, REF, ds_filter=-1.0)),
     ("controller.kp", lambda: PD(MODEL, REF, kp=-1.0)),
     ("controller.kd", lambda: ComputedTorque(MODEL, REF, kd=float("inf"))),
     ("controller.torque_file", lambda: OpenLoop([0.0, 1.0], [1.0], MODEL)),

@@ -7,7 +7,8 @@ The main pieces, each a separate object with a narrow interface:
   linearisation, chain frequencies);
 * :class:`SingularPerturbation`, the slow / fast split of the paper;
 * controllers (:class:`SMC`, :class:`FuzzySMC`, :class:`FastFeedback`,
-  :class:`Composite`, :class:`PD`, :class:`ComputedTorque`, :class:`OpenLoop`);
+  :class:`Composite`, :class:`PD`, :class:`ComputedTorque`, :class:`OpenLoop`), and
+  :func:`design_flexible`, the documented design rules for the full flexible plant;
 * :func:`simulate` with :class:`FlexiblePlant` / :class:`RigidPlant`, :class:`RK4`,
   :class:`Recorder`, :class:`Sensor`, :class:`Disturbance`.
 """
@@ -24,6 +25,7 @@ from .controllers import (
                           fast_lqr,
                           fuzzy_delta_rho,
 )
+from .design import FlexibleDesign, design_flexible
 from .errors import ConfigError, DesignError, FlexarmError, SimulationDiverged
 from .model import NONLINEARITIES, ArmModel, StateLayout
 from .modes import ModeSet, clamped_mass_modes, frequency_function, pinned_modes
@@ -50,5 +52,6 @@ __all__ = [
     "OpenLoop", "FastFeedback", "Composite", "fast_lqr", "fuzzy_delta_rho",
     "PAPER_FAST_GAIN", "Sine", "Quintic", "TableReference", "NoReference", "FlexiblePlant",
     "RigidPlant", "Disturbance", "RK4", "Recorder", "Sensor", "SimulationResult", "simulate",
-    "ConfigError", "DesignError", "FlexarmError", "SimulationDiverged",
+    "ConfigError", "DesignError", "FlexarmError", "SimulationDiverged", "FlexibleDesign",
+    "design_flexible",
 ]

@@ -18,11 +18,14 @@ SLOW_NONE, SLOW_OPENLOOP, SLOW_SMC, SLOW_FSMC, SLOW_PD, SLOW_CT = range(6)
 
 (CP_CODE, CP_LAMBDA, CP_RHO, CP_PHI, CP_MS, CP_N, CP_KS, CP_KDS, CP_KU, CP_DEFUZZ,
  CP_INTERP, CP_GAMMA, CP_RHOMIN, CP_RHOMAX, CP_KP, CP_KD, CP_FF, CP_TAUMAX, CP_FAST,
- CP_I0, CP_KGEAR, CP_JM, CP_TS, CP_RHO0, CP_TNORM) = range(25)
-CP_SIZE = 25
+ CP_I0, CP_KGEAR, CP_JM, CP_TS, CP_RHO0, CP_TNORM, CP_DSPOLE) = range(26)
+CP_SIZE = 26
 
-CS_SPREV, CS_HASPREV, CS_RHOHAT, CS_TAU, CS_TAUSLOW, CS_S, CS_DS, CS_DRHO = range(8)
-CS_SIZE = 8
+CS_SPREV, CS_HASPREV, CS_RHOHAT, CS_TAU, CS_TAUSLOW, CS_S, CS_DS, CS_DRHO, CS_DSF = range(9)
+CS_SIZE = 9
+# the controller's dynamic memory (read back at the next sample); the other CS_ entries are
+# flags or records of the last step.  Used by flexarm.analysis to linearise a law.
+CS_MEMORY = np.array([CS_SPREV, CS_RHOHAT, CS_DSF], dtype=np.int64)
 
 DEFUZZ_WAVG, DEFUZZ_CENTROID = 0, 1
 INTERP_ADDITIVE, INTERP_ADAPTIVE = 0, 1
@@ -180,8 +183,14 @@ def slow_law(t, y, r, dr, ddr, cp, cs, tab, grid, rules, centres, half_width, nd
     else:  # fuzzy SMC
         if cs[CS_HASPREV] != 0.0:
             ds = (s - cs[CS_SPREV]) / cp[CP_TS]
+            # optional first-order low-pass of the difference, pole a = exp(-w_c Ts): on a
+            # flexible plant the raw difference of the hub rate carries the gear mode
+            a = cp[CP_DSPOLE]
+            if a > 0.0:
+                ds = a * cs[CS_DSF] + (1.0 - a) * ds
         else:
             ds = 0.0
+        cs[CS_DSF] = ds
         cs[CS_DS] = ds
         drho = fuzzy_output(cp[CP_KS] * s, cp[CP_KDS] * ds, int(cp[CP_DEFUZZ]),
                             int(cp[CP_TNORM]), grid, rules, centres, half_width)

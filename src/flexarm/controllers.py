@@ -181,7 +181,12 @@ class FuzzySMC(_Compiled):
     The fuzzy system maps normalised :math:`(k_s s, k_{\dot s}\dot s)` (universes [-2, 2]
     and [-4, 4], three triangular sets N, Z, P each) to :math:`\Delta\rho` in [-2, 2]
     (seven triangular sets NB..PB).  ``s_dot`` is the backward difference of s over one
-    sample.  Interpretations (``NOTES.md`` section 5):
+    sample, optionally low-passed: ``ds_filter`` = cutoff :math:`\omega_c` (rad/s) of
+    :math:`\dot s_{f,k} = a\dot s_{f,k-1} + (1-a)(s_k - s_{k-1})/T_s`,
+    :math:`a = e^{-\omega_c T_s}` (0, the default, is the paper's raw difference).  On the
+    flexible plant the raw difference of the hub rate carries the flexible and gear modes
+    into the fuzzy ds channel, whose small-signal loop is then unstable (bounded only by
+    the universe's saturation: torque chattering).  Interpretations (``NOTES.md`` section 5):
 
     * ``"additive"`` (default): switching term :math:`-\rho\,\mathrm{sgn}(s) + k_u\Delta\rho`,
       i.e. :math:`\hat\rho = \rho - \mathrm{sgn}(s)\,k_u\Delta\rho`;
@@ -195,7 +200,7 @@ class FuzzySMC(_Compiled):
                  input_gain_ds=1.0, output_gain=1.0, defuzzification="weighted_average",
                  interpretation="additive", tnorm="min", adaptation_rate=100.0,
                  rho_min=0.0, rho_max=100.0, boundary_layer=0.0, sample_time=1e-3,
-                 torque_limit=None):
+                 torque_limit=None, ds_filter=0.0):
         super().__init__(model, reference, sample_time, torque_limit)
         for key, val, table in (("controller.defuzzification", defuzzification, DEFUZZIFICATIONS),
                                 ("controller.interpretation", interpretation, INTERPRETATIONS),
@@ -221,6 +226,8 @@ class FuzzySMC(_Compiled):
                               f">= controller.rho_min = {rho_min}")
         cp[ck.CP_RHO0] = min(max(rho, rho_min), rho_max)
         cp[ck.CP_PHI] = _positive("controller.boundary_layer", boundary_layer, True)
+        self.ds_filter = _positive("controller.ds_filter", ds_filter, True)
+        cp[ck.CP_DSPOLE] = np.exp(-self.ds_filter * self.sample_time) if self.ds_filter else 0.0
         self.defuzzification = defuzzification
         self.interpretation = interpretation
         self.tnorm = tnorm
@@ -277,7 +284,7 @@ class FuzzySMC(_Compiled):
                 "interpretation": self.interpretation, "tnorm": self.tnorm,
                 "adaptation_rate": cp[ck.CP_GAMMA], "rho_min": cp[ck.CP_RHOMIN],
                 "rho_max": cp[ck.CP_RHOMAX], "boundary_layer": cp[ck.CP_PHI],
-                "sample_time": self.sample_time}
+                "ds_filter": self.ds_filter, "sample_time": self.sample_time}
 
 
 class PD(_Compiled):

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .controllers import PAPER_FAST_GAIN, SMC, Composite, FastFeedback, FuzzySMC
+from .design import design_flexible
 from .metrics import run_metrics
 from .model import ArmModel
 from .perturbation import SingularPerturbation
@@ -182,81 +183,62 @@ def _flexible_section(out, dur, lines, metrics, settings):
         lines += ["![paper design](flexible_paper_design.png)", ""]
 
 
-RETUNED = {"lambda": 20.0, "s_gain": 20.0, "torque_limit": 1.91,
-           "R_candidates": [1e2, 1e3, 1e4, 1e5, 1e6]}
-
-
-def _first_stable_R(model, lam, g, Ts):
-    """Smallest R (decades up from the paper's 100) whose sampled composite loop is stable.
-
-    Judged on the linearised plant closed with the boundary-layer SMC that has the same
-    small-signal gains as the fuzzy law (lambda, g) plus the discrete fast LQR.
-    """
-    from .analysis import sampled_closed_loop
-
-    slow = SMC(model, None, lam, PAPER["disturbance_amplitude"] + PAPER["rho"],
-               boundary_layer=(PAPER["disturbance_amplitude"] + PAPER["rho"]) / g,
-               sample_time=Ts)
-    radii = {}
-    for R in RETUNED["R_candidates"]:
-        fast = FastFeedback.dlqr(model, Ts, PAPER["Q"], R)
-        _, z = sampled_closed_loop(model, Composite(slow, fast))
-        radii[R] = float(np.abs(z).max())
-        if radii[R] < 1.0:
-            return R, radii
-    return None, radii
-
-
-def _retuned(model, reference, with_fast=True, R=None):
-    Ts = PAPER["sample_time"]
-    slow = FuzzySMC.design(model, reference, lam=RETUNED["lambda"], rho=PAPER["rho"],
-                           disturbance_bound=PAPER["disturbance_amplitude"], xi=PAPER["rho"],
-                           sample_time=Ts, s_gain=RETUNED["s_gain"])
-    fast = FastFeedback.dlqr(model, Ts, PAPER["Q"], R) if with_fast else None
-    return Composite(slow, fast, torque_limit=RETUNED["torque_limit"])
+def _retuned_why(d):
+    radii = ", ".join(f"R={k:g}: {v:.4f}" for k, v in d.radii.items())
+    return [
+        "Every setting follows from a stated rule (`flexarm.design_flexible`, "
+        "`docs/flexible-design-notes.md`); none was adjusted to a simulated result:",
+        f"* time-scale separation: lambda = g = omega_1 / {d.separation:g} = {d.lam:.3f} rad/s, "
+        f"with omega_1 = {d.omega_1:.2f} rad/s the first chain frequency with the motor locked "
+        "(the fuzzy s-gain g replaces the deadbeat 1/Ts, `s_gain`);",
+        f"* the slow law sees the slow band only: the fuzzy ds channel (a difference of the "
+        f"measured hub rate, which carries the flexible and gear modes) is low-passed at "
+        f"omega_1 = {d.ds_filter:.2f} rad/s. With the raw difference the linearised sampled "
+        "composite loop is unstable for every R tried (the fuzzy ds loop feeds the hub's "
+        "acceleration back);",
+        "* fast gain designed in discrete time (`FastFeedback.dlqr`, ZOH at 1 ms) with the "
+        "paper's Q; R is the first decade up from the paper's 100 for which the linearised "
+        "sampled composite loop (plant, fuzzy law with its memory and filter, fast gain; "
+        f"`flexarm.analysis.sampled_closed_loop`) is stable (spectral radii: {radii}), so "
+        f"R = {_fmt(d.R, 'g')};",
+        "* fuzzy output gain k_u covers |E| + xi = 22 (rule R2), rho = 2 with the pure sgn, "
+        "as the paper;",
+        f"* actuator limit {d.torque_limit} N m, the peak torque of the rig's Yaskawa "
+        "SGMAH-02A motor;",
+        "* the arm starts on the reference (dtheta_J(0) = 4 pi rad/s), as a low-bandwidth loop "
+        "would otherwise spend seconds catching up.", ""]
 
 
 def _retuned_section(out, dur, lines, metrics, settings):
     model = ArmModel(n_modes=PAPER["n_modes"])
-    Ts = PAPER["sample_time"]
-    R, radii = _first_stable_R(model, RETUNED["lambda"], RETUNED["s_gain"], Ts)
-    locked = model.chain_frequencies(motor_locked=True)
+    d = design_flexible(model, PAPER["sample_time"], rho=PAPER["rho"],
+                        disturbance_bound=PAPER["disturbance_amplitude"], xi=PAPER["rho"],
+                        Q=PAPER["Q"])
     ref = Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"])
     dist = Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"])
     x0 = model.rest_state()
     x0[model.layout.dtheta_J] = ref(0.0)[1]
     x0[model.layout.dtheta_M] = model.params.gear_ratio * ref(0.0)[1]
-    why = ["Reasoning behind each setting:",
-           f"* slow loop as fast as the first flexible frequency allows: lambda = g = 20 rad/s, "
-           f"about omega_1 = {model.modes.omega[0]:.1f} rad/s (clamped beam; "
-           f"{locked[0]:.1f} rad/s motor locked); the slow closed-loop poles then sit below it "
-           "(about 14 rad/s); the fuzzy s-gain g replaces the deadbeat 1/Ts (`s_gain`);",
-           "* fuzzy output gain k_u still covers |E| + xi = 22 (rule R2), rho = 2 as the paper;",
-           "* fast gain designed in discrete time (`FastFeedback.dlqr`, ZOH at 1 ms) with the "
-           "paper's Q; R is the first decade up from the paper's 100 for which the linearised "
-           "sampled composite loop is stable (spectral radii: "
-           + ", ".join(f"R={k:g}: {v:.4f}" for k, v in radii.items()) + f"), so R = {R:g};",
-           "* actuator limit 1.91 N m, the peak torque of the rig's Yaskawa SGMAH-02A motor;",
-           "* the arm starts on the reference (dtheta_J(0) = 4 pi rad/s), as a low-bandwidth loop "
-           "would otherwise spend seconds catching up.", ""]
-    if R is None:
+    why = _retuned_why(d)
+    settings["flexible_retuned"] = {"design": d.settings(), "nonlinearity": model.nonlinearity,
+                                    "initial_dtheta_J": float(x0[model.layout.dtheta_J])}
+    if not d.stable:
         metrics["flexible_retuned"] = {"status": "no_stable_R", "max_abs_error_deg": None,
-                                       "radii": radii}
+                                       "radii": {f"{k:g}": v for k, v in d.radii.items()}}
         lines += ["## 4. Re-tuned composite design", "", *why,
                   "No R in the candidate list gives a stable sampled loop.", ""]
-        return None
-    c = _retuned(model, ref, True, R)
+        return d
+    c = d.composite(model, ref)
     res = simulate(FlexiblePlant(model), c, dur, dist, x0=x0)
     m = run_metrics(res, 1.0)
-    res_nd = simulate(FlexiblePlant(model), _retuned(model, ref, True, R), dur, None, x0=x0)
-    m_nd = run_metrics(res_nd, 1.0)
-    res_so = simulate(FlexiblePlant(model), _retuned(model, ref, False), dur, dist, x0=x0)
-    m_so = run_metrics(res_so, 1.0)
-    metrics["flexible_retuned"] = {**m, "nonlinearity": model.nonlinearity, "R": R,
+    m_nd = run_metrics(simulate(FlexiblePlant(model), d.composite(model, ref), dur, None,
+                                x0=x0), 1.0)
+    m_so = run_metrics(simulate(FlexiblePlant(model), d.composite(model, ref, False), dur,
+                                dist, x0=x0), 1.0)
+    metrics["flexible_retuned"] = {**m, "nonlinearity": model.nonlinearity, "R": d.R,
+                                   "lambda": d.lam, "ds_filter": d.ds_filter,
                                    "without_disturbance": m_nd, "slow_only": m_so}
-    settings["flexible_retuned"] = {"controller": c.settings(), "R": R,
-                                    "initial_dtheta_J": float(x0[model.layout.dtheta_J]),
-                                    "nonlinearity": model.nonlinearity, **RETUNED}
+    settings["flexible_retuned"]["controller"] = c.settings()
     if res.t.size > 1:
         plot_run(res, out / "flexible_retuned.png", "re-tuned composite, paper reference")
     lines += ["## 4. Re-tuned composite design on the full plant (paper reference)", "", *why,
@@ -268,46 +250,72 @@ def _retuned_section(out, dur, lines, metrics, settings):
                      f"{_fmt(mm.get('max_abs_tip_mm'))} | {_fmt(mm.get('max_abs_torque_Nm'))} | "
                      f"{_fmt(mm.get('torque_tv_per_s'))} |")
     lines += ["", "The tip deflects by about 16 cm quasi-statically at the reference's 79 rad/s^2: "
-              "that is the arm's physics, not a control failure.", "",
+              "that is the arm's physics, not a control failure. The tracking error is the "
+              "price of a slow loop kept below the first flexible frequency.", "",
               "![retuned](flexible_retuned.png)", ""]
-    return R
+    return d
 
 
-def _rest_to_rest_section(out, lines, metrics, settings, R):
-    """Composite against the same slow law alone on a 1 rad / 1 s quintic (no disturbance)."""
-    model = ArmModel(n_modes=PAPER["n_modes"])
-    ref = Quintic(0.0, 1.0, 0.0, 1.0)
+def _rest_to_rest_runs(model, d, ref, label, out, settings):
     rows = {}
     for key, fast in (("composite", True), ("slow_only", False)):
-        if R is None and fast:
+        if fast and not d.stable:
             continue
-        c = _retuned(model, ref, fast, R)
+        c = d.composite(model, ref, fast)
         res = simulate(FlexiblePlant(model), c, 4.0)
         m = run_metrics(res, 1.0, ref)
         r2r = m.get("rest_to_rest", {})
         rows[key] = {**r2r, "status": m["status"], "message": m["message"],
                      "max_abs_tip_mm": m.get("max_abs_tip_mm"),
                      "torque_tv_per_s": m.get("torque_tv_per_s")}
-        settings.setdefault("rest_to_rest", {})[key] = c.settings()
-        if res.t.size > 1:
+        settings.setdefault("rest_to_rest", {}).setdefault(label, {})[key] = c.settings()
+        if out is not None and res.t.size > 1:
             plot_run(res, out / f"rest_to_rest_{key}.png", f"rest-to-rest, {key}")
-    metrics["rest_to_rest"] = rows
-    c, s = rows.get("composite", {}), rows["slow_only"]
+    comp, slow = rows.get("composite", {}), rows["slow_only"]
     db = None
-    if c.get("residual_tip_mm") and s.get("residual_tip_mm"):
-        db = float(20 * np.log10(s["residual_tip_mm"] / c["residual_tip_mm"]))
-    metrics["rest_to_rest"]["reduction_dB"] = db
+    if comp.get("residual_tip_mm") and slow.get("residual_tip_mm"):
+        db = float(20 * np.log10(slow["residual_tip_mm"] / comp["residual_tip_mm"]))
+    rows["reduction_dB"] = db
+    return rows
+
+
+def _rest_to_rest_section(out, lines, metrics, settings, d):
+    """Composite against the same slow law alone on a 1 rad / 1 s quintic (no disturbance)."""
+    model = ArmModel(n_modes=PAPER["n_modes"])
+    ref = Quintic(0.0, 1.0, 0.0, 1.0)
+    rows = _rest_to_rest_runs(model, d, ref, "paper_switching", out, settings)
+    # the same design with a boundary layer on the switching term: is the fast loop needed
+    # once the slow law itself is smooth?
+    smooth = design_flexible(model, d.sample_time, d.separation, d.rho, d.disturbance_bound,
+                             d.xi, d.Q, boundary_layer=d.rho / d.s_gain)
+    srows = _rest_to_rest_runs(model, smooth, ref, "boundary_layer", None, settings)
+    metrics["rest_to_rest"] = {**rows, "boundary_layer": {**srows, "phi": smooth.boundary_layer,
+                                                          "R": smooth.R}}
+    db = rows["reduction_dB"]
     lines += ["## 5. Rest-to-rest move on the full plant", "",
               "1 rad in 1 s (quintic), no disturbance, 4 s run, the re-tuned design of section 4 "
               "against the same slow law without the fast LQR. Window: from 0.5 s after the move "
               "to the end of the run. Settling: within 2% of the move and of L.", "",
-              "| controller | residual tip [mm] | hub error [deg] | settling [s] | torque TV |",
-              "|---|---|---|---|---|"]
-    for name, r in (("composite", c), ("slow only", s)):
-        lines.append(f"| {name} | {_fmt(r.get('residual_tip_mm'))} | "
-                     f"{_fmt(r.get('hub_error_deg'))} | {r.get('settling_time_s')} | "
-                     f"{_fmt(r.get('torque_tv_per_s'))} |")
-    lines += ["", f"Residual vibration reduction: {_fmt(db, '.1f')} dB.", "",
+              "| slow law | controller | residual tip [mm] | hub error [deg] | settling [s] | "
+              "torque TV [N m/s] |", "|---|---|---|---|---|---|"]
+    for law, rr in (("fuzzy SMC, sgn (paper)", rows),
+                    (f"fuzzy SMC, boundary layer {smooth.boundary_layer:.3g}", srows)):
+        for name in ("composite", "slow_only"):
+            r = rr.get(name, {})
+            lines.append(f"| {law} | {name.replace('_', ' ')} | "
+                         f"{_fmt(r.get('residual_tip_mm'))} | {_fmt(r.get('hub_error_deg'))} | "
+                         f"{r.get('settling_time_s')} | {_fmt(r.get('torque_tv_per_s'))} |")
+    lines += ["", f"Residual vibration reduction by the fast LQR: {_fmt(db, '.1f')} dB with the "
+              f"paper's switching law, {_fmt(srows['reduction_dB'], '.1f')} dB with the "
+              "boundary-layer law.", "",
+              "Reading: with the paper's pure sgn the slow law alone leaves the first flexible "
+              "mode almost undamped (its decay over a longer run is in "
+              "`docs/flexible-design-notes.md`); the fast LQR damps it within a second of the window's start. The composite torque "
+              "then alternates at the sample rate (its torque TV): the relay's sample-to-sample "
+              "switching passes through the fast gain. With a boundary layer the slow law is "
+              "smooth, its hub loop alone already damps the beam, and the fast LQR designed on "
+              "the frozen-slow fast subsystem adds nothing: that fast model ignores the slow "
+              "loop that holds the hub (`docs/flexible-design-notes.md`).", "",
               "![composite](rest_to_rest_composite.png)", "![slow](rest_to_rest_slow_only.png)",
               ""]
 
@@ -332,8 +340,8 @@ def reproduce(out: Path, quick: bool = False) -> dict:
               "![Fig 6](fig6_modes.png)", ""]
     _lqr_section(lines, metrics, settings)
     _flexible_section(out, dur, lines, metrics, settings)
-    R = _retuned_section(out, dur, lines, metrics, settings)
-    _rest_to_rest_section(out, lines, metrics, settings, R)
+    d = _retuned_section(out, dur, lines, metrics, settings)
+    _rest_to_rest_section(out, lines, metrics, settings, d)
     metrics["elapsed_s"] = time.perf_counter() - t0
     write_json(out / "metrics.json", metrics)
     write_text(out / "settings.toml", dumps_toml(_clean(settings)) + "\n")

@@ -97,7 +97,8 @@ SLOW_KEYS = {
              "interpretation": (_STR, "additive", ("additive", "adaptive"), None),
              "tnorm": (_STR, "min", ("min", "product"), None),
              "adaptation_rate": (_NUM, 100.0, 0.0, 1e12), "rho_min": (_NUM, 0.0, 0.0, 1e8),
-             "rho_max": (_NUM, 100.0, 0.0, 1e8), "boundary_layer": (_NUM, 0.0, 0.0, 1e6)},
+             "rho_max": (_NUM, 100.0, 0.0, 1e8), "boundary_layer": (_NUM, 0.0, 0.0, 1e6),
+             "s_gain": (_NUM, None, 1e-6, 1e12), "ds_filter": (_NUM, 0.0, 0.0, 1e6)},
     "pd": {"kp": (_NUM, 10.0, 0.0, 1e12), "kd": (_NUM, 1.0, 0.0, 1e12),
            "feedforward": (_BOOL, False, None, None)},
     "computed_torque": {"kp": (_NUM, 400.0, 0.0, 1e12), "kd": (_NUM, 40.0, 0.0, 1e12)},
@@ -261,9 +262,10 @@ def _resolve_controller(craw, base_dir, out):
                 res_fast["gain"] = _check("controller.fast.gain", gain, (_LIST, [], None, None))
             else:
                 res_fast = _table({"fast": fast_raw}, "controller.fast", FAST_KEYS)
-                if res_fast["gain"] not in ("lqr", "paper", "none"):
+                if res_fast["gain"] not in ("lqr", "dlqr", "paper", "none"):
                     raise ConfigError(f"controller.fast.gain = {res_fast['gain']!r} is not "
-                                      "allowed; choose lqr, paper, none or a list of gains")
+                                      "allowed; choose lqr, dlqr, paper, none or a list of "
+                                      "gains")
             res["fast"] = res_fast
     if "model" in craw:
         m = craw["model"]
@@ -321,9 +323,9 @@ def _slow(typ, s, model, reference, Ts, limit):
                   interpretation=s["interpretation"], tnorm=s["tnorm"],
                   adaptation_rate=s["adaptation_rate"], rho_min=s["rho_min"],
                   rho_max=s["rho_max"], boundary_layer=s["boundary_layer"], sample_time=Ts,
-                  torque_limit=limit)
+                  torque_limit=limit, ds_filter=s["ds_filter"])
         gains = FuzzySMC.design_gains(s["lambda"], s["rho"], s["disturbance_bound"], s["xi"], Ts,
-                                      s["defuzzification"], s["tnorm"])
+                                      s["defuzzification"], s["tnorm"], s.get("s_gain"))
         for k in ("input_gain_s", "input_gain_ds", "output_gain"):
             if s.get(k) is None:
                 s[k] = gains[k]
@@ -356,6 +358,8 @@ def build(settings: dict) -> Scenario:
             fast = None
         elif f["gain"] == "lqr":
             fast = FastFeedback.lqr(cmodel, f["Q"], f["R"], f["form"])
+        elif f["gain"] == "dlqr":
+            fast = FastFeedback.dlqr(cmodel, Ts, f["Q"], f["R"], f["form"])
         else:
             fast = FastFeedback.from_gain(cmodel, f["gain"])
         controller = Composite(slow, fast, limit)
