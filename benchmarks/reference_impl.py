@@ -1,8 +1,10 @@
 """The yardstick: the same sampled-data loop written the way a user would in plain numpy.
 
-A Python right-hand side built from ArmModel's public matrices (``mass_matrix``,
-``velocity_forces``, ``stiffness_matrix``, ``damping_matrix``; ``np.linalg.solve`` of the
-mass matrix), classical RK4 substeps between samples, and the controller's law in Python.
+A Python right-hand side built from ArmModel's public matrices and forces (``mass_matrix``,
+``velocity_forces``, ``potential_forces`` (the gear spring, Omega^2 q and, for the default
+"stiffened" model, the quartic curvature term), ``damping_matrix``; ``np.linalg.solve`` of
+the mass matrix), classical RK4 substeps between samples, and the controller's law in
+Python.
 
 For the closed loop the torque comes from the flexarm controller's Python-level
 ``step(t, y)`` (one call per sample, the same law, memory and saturation as the compiled
@@ -16,7 +18,6 @@ import numpy as np
 def _plant_rhs(model):
     """f(t, x, tau_m) of the full plant from ArmModel's public methods."""
     nd = model.n_modes + 2
-    K = model.stiffness_matrix()
     D = model.damping_matrix()
 
     def f(x, tau):
@@ -24,7 +25,7 @@ def _plant_rhs(model):
         c = model.velocity_forces(x)
         Q = np.zeros(nd)
         Q[0] = tau
-        rhs = Q - c - K @ x[:nd] - D @ x[nd:]
+        rhs = Q - c - model.potential_forces(x) - D @ x[nd:]
         return np.concatenate([x[nd:], np.linalg.solve(M, rhs)])
 
     return f

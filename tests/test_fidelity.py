@@ -1,4 +1,4 @@
-"""Fidelity of flexarm's kinetic-energy models against a geometrically exact beam (issue 6).
+"""Fidelity of flexarm's plant models against a geometrically exact beam (issue 6).
 
 The oracle (``geometric_beam.py``, an inextensible Euler elastica of the whole chain,
 written without flexarm's modes or equations) is checked first: its small-motion
@@ -190,16 +190,15 @@ def test_compiled_plant_matches_model_rhs(option):
         assert percent_of_peak(a["theta_J"], b["theta_J"]) < 1e-3
 
 
-# Known gap, kept as a strict expected failure so that it cannot pass unnoticed: the
-# stiffened model's kinetic energy matches the exact beam (with the oracle's bending energy
-# replaced by the small-slope 1/2 int EI u''^2 the two agree to 0.001-0.1 %), but its
-# bending energy lacks the curvature nonlinearity u''/sqrt(1 - u'^2): 3.5 % (bang-bang) and
-# 0.87 % (sine) of peak tip deflection.  See docs/fidelity.md.
-@pytest.mark.xfail(strict=True, reason="bending energy is small-slope; issue 6 open")
 @pytest.mark.parametrize("n", N_MODES)
 @pytest.mark.parametrize("case", OPEN_LOOP_CASES, ids=CASE_IDS)
 def test_stiffened_tip_deflection_within_0p2_percent_of_oracle(runs, case, n):
-    """Issue 6: "stiffened" within 0.2 % of peak tip deflection of the exact beam."""
+    """Issue 6: "stiffened" within 0.2 % of peak tip deflection of the exact beam.
+
+    Measured (n = 2 / 4 / 6): bang-bang 0.011 / 0.010 / 0.010 %, sine 0.065 / 0.071 /
+    0.071 % of peak u_tip; theta_J 2e-4 to 3e-4 %.  With the small-slope bending energy
+    1/2 int EI u''^2 (before the quartic curvature term) it was 3.49 % and 0.87 %: the
+    kinetic energy was already right (docs/fidelity.md, table 3)."""
     o = runs.oracle(case)
     f = runs.flexarm(n, "stiffened", case)
     assert f["ok"], f["message"]

@@ -208,7 +208,9 @@ def _derive(nonlinearity, n=N_SYM):
 
     r(x, t) = R(theta_J) (x + u_x, u), u = sum phi_i(x) q_i(t) (eq. 2); u_x is the axial
     foreshortening -1/2 int_0^x u'^2 for both stiffened models (zero otherwise).  T is eq. (4)
-    plus the tip's rotary inertia 1/2 J_p (dtheta + du'(L)/dt)^2; V is eq. (5).  The beam
+    plus the tip's rotary inertia 1/2 J_p (dtheta + du'(L)/dt)^2; V is eq. (5), plus the
+    quartic curvature term 1/2 int EI u''^2 u'^2 for 'stiffened' (its bending energy is
+    1/2 int EI u''^2 (1 + u'^2), the exact curvature's to fourth order).  The beam
     integral is taken term by term with the modal integrals left as sympy Integrals.
     'stiffened' keeps T whole, 'stiffened_second_order' to second order in (q, dq);
     'linear' drops the dtheta^2 u^2 term.
@@ -292,7 +294,11 @@ def _derive(nonlinearity, n=N_SYM):
     T = (half * JM * V[0] ** 2 + half * JJ * V[1] ** 2 + half * rhoA * integrate_terms(beam)
          + half * mp * tip + half * Jp * psi_dot**2)
     upp = sum(sp.Derivative(phi[i](x), (x, 2)) * Q[2 + i] for i in range(n))
-    Vpot = half * K * (Q[1] - Q[0] / Ngr) ** 2 + half * EI * integrate_terms(upp**2)
+    bend = upp**2
+    if nonlinearity == "stiffened":
+        up = sum(sp.Derivative(phi[i](x), x) * Q[2 + i] for i in range(n))
+        bend = upp**2 * (1 + up**2)
+    Vpot = half * K * (Q[1] - Q[0] / Ngr) ** 2 + half * EI * integrate_terms(bend)
     R = (half * cJ * (V[0] / Ngr - V[1]) ** 2 + half * cM * V[0] ** 2
          + half * sum(cq[i] * V[2 + i] ** 2 for i in range(n)))
     force = [tauM, tauJ] + [0] * n
@@ -319,7 +325,9 @@ def _numeric_integral(integral, modes, npts=200):
     xs, ws = _gauss(0.0, modes.params.length, npts)
     e = integral.function
     vals = {}
-    for k, d in enumerate(e.atoms(sp.Derivative)):
+    # highest derivatives first: substituting phi' would also rewrite phi'' = (phi')'
+    derivs = sorted(e.atoms(sp.Derivative), key=lambda d: -int(d.derivative_count))
+    for k, d in enumerate(derivs):
         sym = sp.Symbol(f"_d{k}")
         vals[sym] = modes.shape(xs, int(d.derivative_count))[int(d.expr.func.__name__[3:]) - 1]
         e = e.subs(d, sym)
@@ -367,8 +375,9 @@ def test_equations_of_motion_match_sympy_lagrange(nonlinearity):
     """ArmModel.accelerations vs Lagrange's equations derived by sympy from eq. (4)-(5).
 
     Damping, tip rotary inertia and both torques are on.  Per-component relative error,
-    measured 2e-12 (paper, linear) and 1e-10 (stiffened: nested quadrature of the
-    foreshortening integrals); asserted 1e-9.  States with 5 cm of tip deflection (2 mm
+    measured 2e-12 (paper, linear, and stiffened, whose foreshortening integrals are
+    nested quadratures; without its quartic bending term stiffened would be off by 3e-2);
+    asserted 1e-9.  States with 5 cm of tip deflection (2 mm
     for 'stiffened') and 3 rad/s of hub rate make the centrifugal / Coriolis terms
     visible (next test).
     """

@@ -86,8 +86,8 @@ def _finite_and_bounded(x, bounds, N):
 
 
 @njit(cache=True)
-def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pphi, pD, wk,
-                dp, entry, cp, cs, kf, aq, ctab, grid, rules, centres, half_width, rp, rtab,
+def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pphi, pD, pb,
+                pS, wk, dp, entry, cp, cs, kf, aq, ctab, grid, rules, centres, half_width, rp, rtab,
                 noise, quant, bounds, out_t, out_x, out_tau, out_ref, x_last):
     """Run ``n_samples`` controller periods; record every ``rec_sub`` RK4 substeps.
 
@@ -127,7 +127,7 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             if steps > n_sub - done:
                 steps = n_sub - done
             rk4_steps(t + done * hstep, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD,
-                      wk, dp, entry, work)
+                      pb, pS, wk, dp, entry, work)
             done += steps
             sub_count += steps
         if not _finite_and_bounded(x, bounds, sp[2]):

@@ -1,7 +1,8 @@
 """Compiled right-hand sides of the plants and the fixed-step integrator between samples.
 
 These mirror :meth:`flexarm.model.ArmModel.accelerations` (the readable reference) and
-are tested against it.  The plant arrays are ``(sp, h, w2, mc, C, pm, pphi, pD, wk)``, see
+are tested against it.  The plant arrays are
+``(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk)``, see
 :meth:`flexarm.simulation.FlexiblePlant.arrays`:
 
 * ``sp`` packs the scalar parameters (indices ``SP_*`` below);
@@ -9,6 +10,11 @@ are tested against it.  The plant arrays are ``(sp, h, w2, mc, C, pm, pphi, pD, 
   the quadratic models (``M_u - G`` for the stiffened ones);
 * ``pm`` (P,), ``pphi`` (P, n), ``pD`` (P, n, n): the mass points of the ``"stiffened"``
   (foreshortening) model, see :func:`foreshortening_link`; empty for the other models;
+* ``pb`` (Q, 2n+1), ``pS`` (r, n, n): the quartic curvature energy V_4 of the
+  ``"stiffened"`` model (``ArmModel.kernel_bending``), either as bending points, rows
+  ``[EI w_k, phi''(x_k), phi'(x_k)]``, or compressed, V_4 = 1/2 sum_j (q^T S_j q)^2 (see
+  ``flexarm.model.compressed_bending``); one of the two is empty, both are for the other
+  models (their V is 1/2 q^T Omega^2 q);
 * ``wk``: scratch space of the ``"stiffened"`` link solve ((n+1)^2 + 2n + 1 values), so
   that the RHS allocates nothing.  It is written by every call: one array tuple per loop.
 """
@@ -42,7 +48,7 @@ def disturbance_value(t, dp):
 
 
 @njit(cache=True, inline="always")
-def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, wk, out):
+def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, out):
     """Link accelerations (ddtheta_J, ddq) of the ``"stiffened"`` model into out[nd+1:].
 
     With w = D q, sigma = q.w, nu = dq.w, e = dq^T D dq, b = phi.q, db = phi.dq at each
@@ -55,10 +61,15 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, wk, out):
         f0  = f_hub - 2 dth q^T C dq - sum m (b e + dth sigma nu)
         fq  = -Omega^2 q - 2 Z Omega dq + dth^2 C q
               + sum m [(dth^2 sigma / 2 - e - 2 dth db) w + 2 dth nu phi]
+              - sum_b c (kappa s^2 phi'' + kappa^2 s phi') - sum_j 2 (q^T S_j q) S_j q
 
-    (C = M_u - G).  Only sums of m phi ox D and m D ox D appear, so the points may be any
-    set that reproduces those two (the compressed set of flexarm.model.compressed_points).
-    The SPD (n+1) block is solved by Cholesky.  O(P n^2) per call, nothing allocated.
+    (C = M_u - G; the last two sums are the gradient of the quartic curvature energy
+    V_4 = 1/2 int EI u''^2 u'^2, over the bending points ``pb`` with kappa = phi''.q and
+    s = phi'.q, O(Q n), or over its compressed form ``pS``, O(r n^2)).  Only sums of
+    m phi ox D and m D ox D appear, so the mass points may be any set that reproduces those
+    two (the compressed set of flexarm.model.compressed_points).
+    The SPD (n+1) block is solved by Cholesky.  O(P n^2) per call (plus V_4), nothing
+    allocated.
     """
     n = h.shape[0]
     nd = n + 2
@@ -83,6 +94,30 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, wk, out):
         wk[(1 + i) * m + 1 + i] = 1.0
     m11 = sp[SP_I0] + qCq
     f0 = f_hub - 2.0 * dth * qCdq
+    # the quartic bending energy: fq -= sum c (kappa s^2 phi'' + kappa^2 s phi')
+    for k in range(pb.shape[0]):
+        kap = 0.0
+        sl = 0.0
+        for i in range(n):
+            kap += pb[k, 1 + i] * x[2 + i]
+            sl += pb[k, 1 + n + i] * x[2 + i]
+        ck = pb[k, 0] * kap * sl
+        a2 = ck * sl
+        a1 = ck * kap
+        for i in range(n):
+            wk[o_f + 1 + i] -= a2 * pb[k, 1 + i] + a1 * pb[k, 1 + n + i]
+    # or its compressed form: fq -= sum 2 (q^T S q) S q, S q in the w scratch
+    for k in range(pS.shape[0]):
+        sig = 0.0
+        for i in range(n):
+            wi = 0.0
+            for j in range(n):
+                wi += pS[k, i, j] * x[2 + j]
+            wk[o_w + i] = wi
+            sig += x[2 + i] * wi
+        sig *= 2.0
+        for i in range(n):
+            wk[o_f + 1 + i] -= sig * wk[o_w + i]
     # the points
     for k in range(pm.shape[0]):
         mk = pm[k]
@@ -152,7 +187,7 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, wk, out):
 
 
 @njit(cache=True, inline="always")
-def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
+def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
     """dx/dt of the n-mode plant (see model.ArmModel for the equations)."""
     n = h.shape[0]
     nd = n + 2
@@ -178,7 +213,7 @@ def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out
         out[i] = x[nd + i]
     out[nd] = (tau_m - f_gear / N - sp[SP_CM] * dthm) / jm
     if sp[SP_EXACT] != 0.0:
-        foreshortening_link(x, f_gear + tau_j, sp, h, w2, mc, C, pm, pphi, pD, wk, out)
+        foreshortening_link(x, f_gear + tau_j, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, out)
         return
     # quadratic models: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2], Schur complement
     qCq = 0.0
@@ -202,7 +237,7 @@ def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out
 
 
 @njit(cache=True, inline="always")
-def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
+def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
     """Slow (rigid) model, eq. 22, in the flexible state layout: theta_M = N theta_J, q = 0.
 
     ddtheta = N tau / (I_0 + N^2 J_M) (+ the disturbance at its entry point).
@@ -228,15 +263,15 @@ def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
 
 
 @njit(cache=True, inline="always")
-def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out):
+def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
     if sp[SP_RIGID] != 0.0:
-        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out)
+        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
     else:
-        flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, out)
+        flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
 
 
 @njit(cache=True)
-def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry,
+def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry,
               work):
     """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
 
@@ -257,7 +292,7 @@ def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, wk, dp
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, wk, dp, entry, work[st])
+            rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep

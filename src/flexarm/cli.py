@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print JSON to stdout")
     m.add_argument("--plot", help="write the mode shapes (paper Fig. 6) to this PNG")
     m.add_argument("--nonlinearity",
-                   help="kinetic-energy model (default: the config's, else stiffened)")
+                   help="plant model (default: the config's, else stiffened)")
     m.add_argument("--hub-speed", help="comma-separated steady hub speeds (rad/s) at which to "
                    "list the chain frequencies of every model option")
     m.add_argument("--campbell", help="write a Campbell diagram (frequencies vs hub speed, "

@@ -7,10 +7,10 @@ Coordinates :math:`(\theta_M, \theta_J, q_1..q_n)`, with the harmonic-drive defl
 .. math::
 
     T = \tfrac12 J_M\dot\theta_M^2 + \tfrac12\dot g^T M(q)\dot g, \qquad
-    V = \tfrac12 K\delta^2 + \tfrac12 q^T\Omega^2 q .
+    V = \tfrac12 K\delta^2 + V_b(q), \qquad V_b = \tfrac12 q^T\Omega^2 q + V_4(q) .
 
-The link mass matrix :math:`M(q)` depends on the ``nonlinearity`` option
-(``docs/stiffening.md`` has the derivations):
+The link mass matrix :math:`M(q)` and the bending energy :math:`V_b` depend on the
+``nonlinearity`` option (``docs/stiffening.md`` has the derivations):
 
 * ``"stiffened"`` (the default): the geometrically consistent foreshortening model.  A
   point at :math:`x` sits at :math:`p = (a, b) = (x + s(x), u(x))` in the hub frame, with
@@ -26,9 +26,25 @@ The link mass matrix :math:`M(q)` depends on the ``nonlinearity`` option
       j = (1, \phi'(L)),
 
   summed over Gauss-Legendre points of the beam (masses :math:`\rho A w_k`) and the tip
-  (mass :math:`m_p`).  :math:`M(q)` is positive definite for every :math:`q`, and the
-  undamped plant conserves :math:`T + V` exactly (geometric stiffening, Kane, Ryan &
-  Banerjee 1987);
+  (mass :math:`m_p`).  :math:`M(q)` is positive definite for every :math:`q`.  The
+  bending energy is that of the exact curvature of the inextensible beam,
+  :math:`\kappa = u''/\sqrt{1 - u'^2}` (:math:`x` is arc length, :math:`u' = \sin\alpha`),
+  to the same fourth order in the deflection as the foreshortening kinematics:
+
+  .. math::
+
+      V_b = \tfrac12\int_0^L EI\,u''^2 (1 + u'^2)\,dx
+          = \tfrac12 q^T\Omega^2 q + \tfrac12\sum_k c_k\,\kappa_k^2 s_k^2, \qquad
+      \frac{\partial V_4}{\partial q}
+          = \sum_k c_k\,(\kappa_k s_k^2\,\phi''_k + \kappa_k^2 s_k\,\phi'_k),
+
+  with :math:`\kappa_k = \phi''(x_k)^Tq`, :math:`s_k = \phi'(x_k)^Tq` and
+  :math:`c_k = EI\,w_k` at the Gauss-Legendre points of the beam
+  (:func:`bending_points`); :math:`\int EI\phi''\phi''^T = \Omega^2` for these modes
+  (the tip conditions are natural).  :math:`V_4` is quartic: the linearisation about
+  :math:`q = 0` (also about a steady spin) is unchanged.  The undamped plant conserves
+  :math:`T + V` exactly (geometric stiffening, Kane, Ryan & Banerjee 1987; curvature
+  nonlinearity, Crespo da Silva & Glynn 1978);
 * ``"stiffened_second_order"``: the same kinetic energy truncated to second order in
   :math:`(q, \dot q)`, :math:`M = [[I_0 + q^TCq, h^T], [h, I]]` with :math:`C = M_u - G`,
   :math:`G_{ij} = \int(\rho A (L^2 - x^2)/2 + m_p L)\phi_i'\phi_j' dx`.  Valid only while
@@ -39,7 +55,8 @@ The link mass matrix :math:`M(q)` depends on the ``nonlinearity`` option
   classical model of eq. 6 (centrifugal softening only);
 * ``"linear"``: :math:`C = 0`, the small-motion model.
 
-For the three quadratic models Lagrange's equations are
+The three quadratic models keep the small-slope bending energy
+:math:`V_b = \tfrac12 q^T\Omega^2 q` (:math:`V_4 = 0`), and their Lagrange's equations are
 
 .. math::
 
@@ -57,7 +74,8 @@ complement ``m11 - h^T h``.  For ``"stiffened"`` (d'Alembert, identical to Lagra
 
     M(q)\ddot g + \sum_k m_k J_k^T A_{v,k}
         = \begin{pmatrix} K\delta + c_J\dot\delta + \tau_J \\
-                          -\Omega^2 q - 2Z\Omega\dot q \end{pmatrix},
+                          -\Omega^2 q - \partial V_4/\partial q - 2Z\Omega\dot q
+          \end{pmatrix},
 
     A_v = (-\dot q^TD\dot q - 2\dot\theta_J\dot b - \dot\theta_J^2 a,\;
            2\dot\theta_J\dot a - \dot\theta_J^2 b),
@@ -82,9 +100,10 @@ from .modes import ModeSet, clamped_mass_modes
 from .parameters import TABLE_I, ArmParameters
 
 __all__ = ["ArmModel", "NONLINEARITIES", "StateLayout", "MassPoints", "foreshortening_points",
-           "slope_integral", "compressed_points"]
+           "slope_integral", "compressed_points", "BendingPoints", "bending_points",
+           "compressed_bending"]
 
-#: the kinetic-energy models, the default first
+#: the plant models (kinetic and bending energy), the default first
 NONLINEARITIES = ("stiffened", "stiffened_second_order", "paper", "linear")
 
 
@@ -140,6 +159,84 @@ def foreshortening_points(modes: ModeSet, n_beam: int | None = None) -> MassPoin
     # symmetric by construction, and exactly so
     D = 0.5 * (D + D.transpose(0, 2, 1))
     return MassPoints(x, m, phi, D)
+
+
+@dataclass(frozen=True)
+class BendingPoints:
+    """Quadrature of the quartic bending energy of ``"stiffened"``.
+
+    ``x`` (m), ``c = EI w_k`` (N m^3: Gauss-Legendre weights of the beam times EI),
+    ``d1[k] = phi'(x_k)`` and ``d2[k] = phi''(x_k)``, each (n,).  Then
+    V_4 = 1/2 sum_k c_k (d2_k.q)^2 (d1_k.q)^2 = 1/2 int EI u''^2 u'^2 dx.
+    """
+
+    x: np.ndarray
+    c: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.c.shape[0]
+
+
+def bending_points(modes: ModeSet, n_beam: int | None = None) -> BendingPoints:
+    """Gauss-Legendre points of the beam for V_4 = 1/2 int EI u''^2 u'^2 dx.
+
+    ``n_beam`` defaults to 16 + 4 n, the beam points of :func:`foreshortening_points`: the
+    integrand is a product of four entire mode-shape derivatives (as are the products of
+    phi and D of the kinetic energy), and the rule is exact to rounding from about 8 + 4 n
+    points on (``tests/test_stiffened.py`` checks against the ModeSet's own rule).
+    """
+    p = modes.params
+    L = p.length
+    nb = 16 + 4 * modes.n if n_beam is None else int(n_beam)
+    g, w = np.polynomial.legendre.leggauss(nb)
+    x = 0.5 * L * (g + 1.0)
+    c = 0.5 * L * w * p.bending_stiffness
+    d1 = np.ascontiguousarray(modes.shape(x, 1).T)
+    d2 = np.ascontiguousarray(modes.shape(x, 2).T)
+    return BendingPoints(x, c, d1, d2)
+
+
+def compressed_bending(bp: BendingPoints, tol: float = 1e-14):
+    """V_4 as a sum of r = n(n+1)/2 squared quadratic forms, or None.
+
+    V_4 = 1/2 sum_k c_k (q^T G_k q)^2 with G_k = sym(phi''_k phi'_k^T).  With
+    e = (q_i q_j)_{i <= j} and g_k the matching coefficients of G_k (off-diagonal ones
+    doubled), q^T G_k q = g_k.e and V_4 = 1/2 e^T Y e, Y = sum c_k g_k g_k^T, a Gram matrix
+    (positive semidefinite).  Equilibrated, Y = diag(d) U diag(lambda) U^T diag(d), so
+    V_4 = 1/2 sum_j (q^T S_j q)^2 with S_j the symmetric matrix of the coefficients
+    sqrt(lambda_j) d * u_j.  The gradient is sum_j 2 (q^T S_j q) S_j q.
+
+    Returns S, shape (r', n, n) with r' <= r (eigenvalues at rounding level, of either
+    sign, are dropped), or None when that would not save points or does not reproduce the
+    equilibrated Y to ``tol``.
+    """
+    n = bp.d1.shape[1]
+    r = n * (n + 1) // 2
+    if r >= bp.size:
+        return None
+    iu, ju = np.triu_indices(n)
+    g = bp.d2[:, iu] * bp.d1[:, ju] + bp.d2[:, ju] * bp.d1[:, iu]   # (Q, r)
+    g[:, iu == ju] *= 0.5
+    Y = (g * bp.c[:, None]).T @ g
+    sc = np.sqrt(np.diag(Y))
+    if not np.all(sc > 0):
+        return None
+    lam, U = np.linalg.eigh(Y / np.outer(sc, sc))
+    keep = lam > 1e-15 * lam.max()
+    lam, U = lam[keep], U[:, keep]
+    v = U * np.sqrt(lam) * sc[:, None]                 # column j: coefficients of S_j
+    if np.abs((v @ v.T - Y) / np.outer(sc, sc)).max() > tol:
+        return None
+    S = np.zeros((lam.size, n, n))
+    off = iu != ju
+    S[:, iu, ju] = v.T
+    S[:, ju[off], iu[off]] = v.T[:, off]
+    S[:, iu[off], ju[off]] *= 0.5
+    S[:, ju[off], iu[off]] *= 0.5
+    return S
 
 
 def compressed_points(pts: MassPoints, tol: float = 1e-14):
@@ -237,7 +334,7 @@ class ArmModel:
     n_modes : int
         Number of assumed clamped-mass modes (1 to 40).
     nonlinearity : {"stiffened", "stiffened_second_order", "paper", "linear"}
-        Which kinetic-energy model to use; see the module docstring.
+        Which kinetic- and elastic-energy model to use; see the module docstring.
 
     Notes
     -----
@@ -248,6 +345,11 @@ class ArmModel:
     ``C`` is the coefficient of ``1/2 q^T C q dtheta_J^2`` in the kinetic energy of the
     quadratic models; for ``"stiffened"`` it is that of its second-order expansion
     (M_u - G), which fixes the linearisation about a steady spin.
+
+    The bending energy is :meth:`bending_energy`: ``1/2 q^T Omega^2 q`` for the three
+    quadratic models, plus the quartic curvature term ``1/2 int EI u''^2 u'^2`` for
+    ``"stiffened"`` (:attr:`bending`).  :meth:`stiffness_matrix` is its constant
+    (linear) part and :meth:`potential_forces` the whole gradient of V.
     """
 
     def __init__(self, params: ArmParameters = TABLE_I, n_modes: int = 2,
@@ -294,6 +396,31 @@ class ArmModel:
     def points(self) -> MassPoints:
         """The link's mass points (beam Gauss points + tip) of the ``"stiffened"`` model."""
         return foreshortening_points(self.modes)
+
+    @cached_property
+    def bending(self) -> BendingPoints:
+        """Gauss points of the quartic bending energy of the ``"stiffened"`` model."""
+        return bending_points(self.modes)
+
+    @cached_property
+    def kernel_bending(self):
+        """(pb, pS), V_4 for the compiled kernel, one of the two empty.
+
+        ``pb`` (Q, 2n + 1): the bending points, rows ``[EI w_k, phi''(x_k), phi'(x_k)]``,
+        O(Q n) per evaluation; ``pS`` (r, n, n): the squared quadratic forms of
+        :func:`compressed_bending`, O(r n^2).  The compressed form is used while
+        r n <= Q (n <= 3; 5 to 10 times faster than the points at n = 1, 2), the points
+        beyond (faster there in practice).  Both empty unless ``"stiffened"``.
+        """
+        n = self.n_modes
+        pb, pS = np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
+        if not self.foreshortened:
+            return pb, pS
+        b = self.bending
+        S = compressed_bending(b) if n * (n * (n + 1) // 2) <= b.size else None
+        if S is not None:
+            return pb, np.ascontiguousarray(S)
+        return np.ascontiguousarray(np.column_stack([b.c, b.d2, b.d1])), pS
 
     @cached_property
     def kernel_points(self):
@@ -352,6 +479,39 @@ class ArmModel:
         Av[:, 1] = 2.0 * dth * da - dth**2 * b
         return M, mJt @ Av.reshape(-1)
 
+    def _curvature_terms(self, q):
+        """(V_4, dV_4/dq) of "stiffened": V_4 = 1/2 sum_k c_k kappa_k^2 s_k^2 with
+        kappa = phi''.q = u'', s = phi'.q = u' at the bending points; zero for the other
+        models.  O(Q n); works on complex input (complex step)."""
+        if not self.foreshortened:
+            z = np.zeros_like(q, dtype=np.result_type(q, float))
+            return z.sum(), z
+        b = self.bending
+        kap = b.d2 @ q
+        sl = b.d1 @ q
+        ck = b.c * kap * sl
+        return 0.5 * (ck @ (kap * sl)), (ck * sl) @ b.d2 + (ck * kap) @ b.d1
+
+    def bending_energy(self, q) -> float:
+        """V_b(q) in J: 1/2 q^T Omega^2 q, plus 1/2 int EI u''^2 u'^2 dx for "stiffened"."""
+        q = np.asarray(q)
+        V = 0.5 * (self.omega2 @ (q * q)) + self._curvature_terms(q)[0]
+        return V if np.iscomplexobj(V) else float(V)
+
+    def bending_force(self, q) -> np.ndarray:
+        """dV_b/dq: Omega^2 q, plus the curvature term's gradient for "stiffened"."""
+        q = np.asarray(q)
+        return self.omega2 * q + self._curvature_terms(q)[1]
+
+    def potential_forces(self, x) -> np.ndarray:
+        """dV/d(theta_M, theta_J, q): ``stiffness_matrix() @ x[:n+2]`` plus, for
+        "stiffened", the quartic bending term (zero in the other models)."""
+        x = np.asarray(x)
+        nd = self.n_modes + 2
+        f = self.stiffness_matrix().astype(np.result_type(x, float)) @ x[:nd]
+        f[2:] += self._curvature_terms(x[2:nd])[1]
+        return f
+
     def _link_mass(self, q) -> np.ndarray:
         """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
         n = self.n_modes
@@ -389,7 +549,10 @@ class ArmModel:
         return c
 
     def stiffness_matrix(self) -> np.ndarray:
-        """Constant stiffness of V: diag-blocks of the gear spring and the modes."""
+        """Constant stiffness of V (its Hessian at q = 0): the gear spring and Omega^2.
+
+        For ``"stiffened"`` V also has the quartic curvature term: use
+        :meth:`potential_forces` for the full dV/dx away from q = 0."""
         p = self.params
         n = self.n_modes
         K = np.zeros((n + 2, n + 2))
@@ -425,7 +588,7 @@ class ArmModel:
             M, c = self._foreshortening_terms(q, dthj, dq)
             f = -c
             f[0] += f_gear + tau_J
-            f[1:] -= self.omega2 * q + self.modal_c * dq
+            f[1:] -= self.omega2 * q + self._curvature_terms(q)[1] + self.modal_c * dq
             acc = np.linalg.solve(M, f)
             acc_j, acc_q = acc[0], acc[1:]
         else:
@@ -459,11 +622,11 @@ class ArmModel:
         return float(T)
 
     def energy(self, x) -> float:
-        """Total mechanical energy T + V in J."""
+        """Total mechanical energy T + V in J, V = 1/2 K delta^2 + :meth:`bending_energy`."""
         p = self.params
         thm, thj, q, dthm, dthj, dq = self._split(x)
         delta = thm / p.gear_ratio - thj
-        V = 0.5 * (p.gear_stiffness * delta**2 + self.omega2 @ q**2)
+        V = 0.5 * p.gear_stiffness * delta**2 + self.bending_energy(q)
         return float(self.kinetic_energy(x) + V)
 
     # --- outputs --------------------------------------------------------------------

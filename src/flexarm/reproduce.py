@@ -310,7 +310,8 @@ def _rest_to_rest_section(out, lines, metrics, settings, d):
               "boundary-layer law.", "",
               "Reading: with the paper's pure sgn the slow law alone leaves the first flexible "
               "mode almost undamped (its decay over a longer run is in "
-              "`docs/flexible-design-notes.md`); the fast LQR damps it within a second of the window's start. The composite torque "
+              "`docs/flexible-design-notes.md`); the fast LQR damps it within a second of the "
+              "window's start. The composite torque "
               "then alternates at the sample rate (its torque TV): the relay's sample-to-sample "
               "switching passes through the fast gain. With a boundary layer the slow law is "
               "smooth, its hub loop alone already damps the beam, and the fast LQR designed on "
