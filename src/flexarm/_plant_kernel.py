@@ -41,10 +41,12 @@ def scratch_size(n: int) -> int:
 
 @njit(cache=True, inline="always")
 def disturbance_value(t, dp):
-    """dp = [kind, amplitude, angular frequency, phase, offset]; kind 0 none, 1 sine."""
-    if dp[0] == 0.0:
-        return 0.0
-    return dp[1] * np.sin(dp[2] * t + dp[3]) + dp[4]
+    """dp = [kind, amplitude, angular frequency, phase, offset]; kind 0 none, 1 sine.
+
+    Branch-free on purpose: an early return for kind 0 made the inlined RK4 loop about 4x
+    slower (measured, LLVM no longer optimises the loop around the conditional sin).
+    """
+    return dp[0] * (dp[1] * np.sin(dp[2] * t + dp[3]) + dp[4])
 
 
 @njit(cache=True, inline="always")
@@ -187,12 +189,8 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, ou
 
 
 @njit(cache=True, inline="always")
-def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
-    """dx/dt of the n-mode plant (see model.ArmModel for the equations)."""
-    n = h.shape[0]
-    nd = n + 2
-    jm = sp[SP_JM]
-    k = sp[SP_K]
+def _drive(t, x, tau_m, sp, dp, entry, out, nd):
+    """Motor and gear: fills out[:nd] (rates) and out[nd] (motor); returns the hub torque."""
     N = sp[SP_N]
     d = disturbance_value(t, dp)
     tau_j = 0.0
@@ -202,20 +200,32 @@ def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, en
         tau_j = d
     else:  # acceleration-level lumped uncertainty, matched through the motor
         tau_m = tau_m + sp[SP_MS] / N * d
-    thm = x[0]
-    thj = x[1]
     dthm = x[nd]
-    dthj = x[nd + 1]
-    delta = thm / N - thj
-    ddelta = dthm / N - dthj
-    f_gear = k * delta + sp[SP_CJ] * ddelta
+    delta = x[0] / N - x[1]
+    ddelta = dthm / N - x[nd + 1]
+    f_gear = sp[SP_K] * delta + sp[SP_CJ] * ddelta
     for i in range(nd):
         out[i] = x[nd + i]
-    out[nd] = (tau_m - f_gear / N - sp[SP_CM] * dthm) / jm
-    if sp[SP_EXACT] != 0.0:
-        foreshortening_link(x, f_gear + tau_j, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, out)
-        return
-    # quadratic models: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2], Schur complement
+    out[nd] = (tau_m - f_gear / N - sp[SP_CM] * dthm) / sp[SP_JM]
+    return f_gear + tau_j
+
+
+@njit(cache=True, inline="always")
+def stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+    """dx/dt of the ``"stiffened"`` n-mode plant (see model.ArmModel for the equations)."""
+    nd = h.shape[0] + 2
+    f_hub = _drive(t, x, tau_m, sp, dp, entry, out, nd)
+    foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, out)
+
+
+@njit(cache=True, inline="always")
+def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+    """dx/dt of the quadratic models: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2], solved
+    through the Schur complement (see model.ArmModel)."""
+    n = h.shape[0]
+    nd = n + 2
+    f_hub = _drive(t, x, tau_m, sp, dp, entry, out, nd)
+    dthj = x[nd + 1]
     qCq = 0.0
     qCdq = 0.0
     hf2 = 0.0
@@ -229,7 +239,7 @@ def flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, en
         f2 = dth2 * cq - w2[i] * x[2 + i] - mc[i] * x[nd + 2 + i]
         out[nd + 2 + i] = f2
         hf2 += h[i] * f2
-    f1 = f_gear + tau_j - 2.0 * dthj * qCdq
+    f1 = f_hub - 2.0 * dthj * qCdq
     acc = (f1 - hf2) / (sp[SP_I0] + qCq - sp[SP_HH])
     out[nd + 1] = acc
     for i in range(n):
@@ -262,26 +272,29 @@ def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry
     out[nd + 1] = acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+    """dx/dt of whichever plant the arrays describe (single evaluations, tests)."""
     if sp[SP_RIGID] != 0.0:
         rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
+    elif sp[SP_EXACT] != 0.0:
+        stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
     else:
-        flexible_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
+        quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
 
 
-@njit(cache=True)
-def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry,
-              work):
-    """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
-
-    ``work`` is a (5, len(x)) scratch array.  The torque is held constant (ZOH).
-    """
+# One compiled RK4 per plant kind, each with its own right-hand side inlined once: a
+# single loop that chose the RHS per stage ran about 1.5x slower (branches and code of the
+# other kinds in the hot loop).  The stage loop is written out in each (small helpers for
+# it cost 2x, measured).  error_model="numpy": no zero-division checks in the hot
+# loop; a non-finite state is caught by the closed loop's divergence test instead.
+@njit(cache=True, error_model="numpy")
+def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
+                  entry, work):
     ns = x.shape[0]
     xt = work[4]
     for _ in range(nsteps):
-        # one call site for the four stages: the RHS is inlined once
-        for st in range(4):
+        for st in range(4):  # one call site: the RHS is inlined once
             if st == 0:
                 for i in range(ns):
                     xt[i] = x[i]
@@ -292,8 +305,76 @@ def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, work[st])
+            stiffened_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
+                          entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
     return t
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
+                  entry, work):
+    ns = x.shape[0]
+    xt = work[4]
+    for _ in range(nsteps):
+        for st in range(4):  # one call site: the RHS is inlined once
+            if st == 0:
+                for i in range(ns):
+                    xt[i] = x[i]
+                ts = t
+            else:
+                c = hstep if st == 3 else 0.5 * hstep
+                kp = work[st - 1]
+                for i in range(ns):
+                    xt[i] = x[i] + c * kp[i]
+                ts = t + c
+            quadratic_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
+                          entry, work[st])
+        for i in range(ns):
+            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
+        t += hstep
+    return t
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
+              entry, work):
+    ns = x.shape[0]
+    xt = work[4]
+    for _ in range(nsteps):
+        for st in range(4):  # one call site: the RHS is inlined once
+            if st == 0:
+                for i in range(ns):
+                    xt[i] = x[i]
+                ts = t
+            else:
+                c = hstep if st == 3 else 0.5 * hstep
+                kp = work[st - 1]
+                for i in range(ns):
+                    xt[i] = x[i] + c * kp[i]
+                ts = t + c
+            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
+                      entry, work[st])
+        for i in range(ns):
+            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
+        t += hstep
+    return t
+
+
+@njit(cache=True)
+def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry,
+              work):
+    """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
+
+    ``work`` is a (5, len(x)) scratch array.  The torque is held constant (ZOH).
+    """
+    if sp[SP_RIGID] != 0.0:
+        return rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
+                         wk, dp, entry, work)
+    if sp[SP_EXACT] != 0.0:
+        return rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb,
+                             pS, wk, dp, entry, work)
+    return rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
+                         wk, dp, entry, work)
