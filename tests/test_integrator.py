@@ -15,6 +15,9 @@ Measured (Table I, two modes, gear mode 5234 rad/s):
   u_tip 2.5e-5 of peak; omega_h = 0.125: 9.1e-9, 1.3e-7.  The closed loop is much more
   sensitive than the open loop: the high-gain fast feedback re-injects the RK4 phase
   error of the gear mode every sample and the sgn term amplifies small differences.
+* the default omega_h = 0.5 (11 substeps per ms): open loop theta_J 4.2e-8 / 3.6e-8,
+  u_tip 3.9e-7 / 3.4e-7 of peak (paper / stiffened); the stiff composite at 0.2 ms
+  theta_J 4.6e-5, u_tip 3.6e-4.
 """
 
 from __future__ import annotations
@@ -145,3 +148,26 @@ def test_composite_rk4_against_dop853(composite_case):
     assert e_u / e_u2 > 10
     # torques follow the reference loop's closely
     assert np.abs(res2.tau[:-1] - torques).max() < 1e-5 * np.abs(torques).max()
+
+
+def test_default_step_open_loop(open_loop_case):
+    """The default omega_h = 0.5 (11 substeps at n = 2): 1e-6 of peak in open loop,
+    three orders below the model's own error against the exact beam (docs/fidelity.md)."""
+    ctrl, X, torques, plant = open_loop_case
+    res = simulate(plant, ctrl, 1.0, recorder=Recorder(1.0 / ctrl.sample_time))
+    assert res.success and res.substeps == 11
+    e_th, e_u = _errors(res, X)
+    assert e_th < 1e-6
+    assert e_u < 1e-6
+
+
+def test_default_step_stiff_closed_loop(composite_case):
+    """With the stiff continuous-time fast gain at 0.2 ms the default step is 16x the
+    0.25 error: within 1e-3 of peak, the model's fidelity level; use omega_h = 0.25 or
+    less for such loops when more is needed."""
+    ctrl, X, torques = composite_case
+    res = simulate(PLANT, ctrl, 0.5, recorder=Recorder(1.0 / ctrl.sample_time))
+    assert res.success
+    e_th, e_u = _errors(res, X)
+    assert e_th < 1e-3
+    assert e_u < 1e-3

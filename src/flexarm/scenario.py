@@ -49,7 +49,7 @@ SIM_KEYS = {
     "plant": (_STR, "flexible", ("flexible", "rigid"), None),
     "duration": (_NUM, 5.0, 0.0, 1e5),
     "record_rate": (_NUM, 1000.0, 0.0, 1e7),
-    "omega_h": (_NUM, 0.25, 0.0, 2.0),
+    "omega_h": (_NUM, 0.5, 0.0, 2.0),
     "theta_J0": (_NUM, 0.0, -1e4, 1e4),
     "dtheta_J0": (_NUM, 0.0, -1e4, 1e4),
     "theta_M0": (_NUM, None, -1e6, 1e6),

@@ -3,11 +3,14 @@
 The controller runs every ``sample_time`` on the measured state and its torque is held
 (zero-order hold) while the plant is integrated with fixed-step RK4.  The step is derived
 from the fastest mode of the plant: ``n_sub = ceil(Ts * omega_max / omega_h)`` substeps per
-sample, with ``omega_h = 0.25`` by default.  At that step RK4 damps the top (gear) mode by
-about ``(omega h)^6 / 144`` per step.  Against DOP853 at rtol 1e-10
-(``tests/test_integrator.py``) it is accurate to about 1e-8 of peak on the joint angle and
-tip deflection in open loop, and 3e-5 with a stiff fast feedback in the loop (halving
-omega_h cuts that by 16 or more).
+sample, with ``omega_h = 0.5`` by default (11 substeps per ms at n = 2).  At that step RK4
+damps the top (gear) mode by about ``(omega h)^6 / 144 = 1e-4`` per step.  Against DOP853
+at rtol 1e-10 (``tests/test_integrator.py``) the default step is accurate to about 1e-6 of
+peak on the joint angle and tip deflection in open loop (measured 4e-8 and 4e-7) and in
+the re-tuned closed loop, and to about 4e-4 with a stiff continuous-time fast feedback at
+Ts = 0.2 ms; the model's
+own error against a geometrically exact beam is about 1e-3 (``docs/fidelity.md``).
+Halving omega_h cuts the integration error by 16.
 """
 
 from __future__ import annotations
@@ -158,7 +161,7 @@ class RK4:
     plants without fast modes (the rigid model).
     """
 
-    omega_h: float = 0.25
+    omega_h: float = 0.5
     min_substeps: int = 4
 
     def __post_init__(self):
