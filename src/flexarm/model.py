@@ -96,7 +96,7 @@ import numpy as np
 import scipy.linalg
 
 from .errors import ConfigError
-from .modes import ModeSet, clamped_mass_modes
+from .modes import ModeSet, clamped_mass_modes, gauss_legendre
 from .parameters import TABLE_I, ArmParameters
 
 __all__ = ["ArmModel", "NONLINEARITIES", "StateLayout", "MassPoints", "foreshortening_points",
@@ -134,7 +134,7 @@ def slope_integral(modes: ModeSet, xs) -> np.ndarray:
     """
     xs = np.asarray(xs, dtype=float)
     npts = int(96 + 6 * np.ceil(modes.beta_L.max()))
-    g, w = np.polynomial.legendre.leggauss(npts)
+    g, w = gauss_legendre(npts)
     s = 0.5 * xs[:, None] * (g + 1.0)           # (P, npts)
     ws = 0.5 * xs[:, None] * w                  # (P, npts)
     d1 = modes.shape(s, 1)                      # (n, P, npts)
@@ -151,7 +151,7 @@ def foreshortening_points(modes: ModeSet, n_beam: int | None = None) -> MassPoin
     p = modes.params
     L = p.length
     nb = 16 + 4 * modes.n if n_beam is None else int(n_beam)
-    g, w = np.polynomial.legendre.leggauss(nb)
+    g, w = gauss_legendre(nb)
     x = np.append(0.5 * L * (g + 1.0), L)
     m = np.append(0.5 * L * w * p.rho_a, p.tip_mass)
     phi = np.ascontiguousarray(modes.shape(x).T)
@@ -191,7 +191,7 @@ def bending_points(modes: ModeSet, n_beam: int | None = None) -> BendingPoints:
     p = modes.params
     L = p.length
     nb = 16 + 4 * modes.n if n_beam is None else int(n_beam)
-    g, w = np.polynomial.legendre.leggauss(nb)
+    g, w = gauss_legendre(nb)
     x = 0.5 * L * (g + 1.0)
     c = 0.5 * L * w * p.bending_stiffness
     d1 = np.ascontiguousarray(modes.shape(x, 1).T)
