@@ -342,3 +342,13 @@ def test_paper_gain_stabilises_corrected_fast_model(n_modes):
     A, B = SingularPerturbation(m).fast_subsystem("corrected")
     assert np.abs(np.linalg.eigvals(A)).min() > 0  # open loop: undamped, marginal
     assert np.all(np.abs(np.linalg.eigvals(A).real) < 1e-9)
+
+
+def test_fast_subsystem_controllable_at_many_modes():
+    # badly scaled at high n (entries up to 7e6, eigenvalues below 1e3): the PBH test
+    # balances A first; an uncontrollable pair is still refused (test above)
+    for n in (6, 12):
+        m = ArmModel(n_modes=n)
+        SingularPerturbation(m).check_controllable("corrected")
+        fast = FastFeedback.dlqr(m, 1e-3, (100.0, 10.0, 10.0, 10.0), 1e4)
+        assert np.all(np.isfinite(fast.gain_physical))

@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from .errors import DesignError
 from .model import ArmModel
@@ -38,10 +39,18 @@ FAST_FORMS = ("corrected", "paper")
 
 
 def controllable(A, B, rtol: float = 1e-9) -> bool:
-    """PBH test: rank [A - lambda I, B] = n at every eigenvalue of A (well scaled)."""
+    """PBH test: rank [A - lambda I, B] = n at every eigenvalue of A.
+
+    A is balanced first (a diagonal similarity, ``scipy.linalg.matrix_balance``): the
+    scaled fast subsystem has entries up to 7e6 at n = 12 while its eigenvalues stay below
+    1e3, and the unbalanced test called it uncontrollable (smallest relative singular
+    value 2e-10; balanced it is 4e-4).
+    """
     A = np.asarray(A, float)
     B = np.asarray(B, float).reshape(A.shape[0], -1)
     n = A.shape[0]
+    A, T = scipy.linalg.matrix_balance(A, permute=False)
+    B = B / T[np.arange(n), np.arange(n)][:, None]
     for lam in np.linalg.eigvals(A):
         m = np.hstack([A - lam * np.eye(n), B])
         sv = np.linalg.svd(m, compute_uv=False)
