@@ -12,6 +12,11 @@ the wall and CPU time of one point's model build (resolve + build) and of its si
 Writes benchmarks/sweep_results.json and benchmarks/sweep_results.md.
 
     python benchmarks/bench_sweep.py [--runs 40] [--reps 3] [--scenario FILE ...]
+                                     [--target-runs 1000]
+
+``--target-runs N`` also runs the issue's target once, in full: an N-run Monte Carlo of the
+5 s flexible closed loop (the re-tuned composite of ``flexarm reproduce``) on 2 local
+workers, timed end to end as ``flexarm sweep`` runs it (summary excluded).
 """
 
 from __future__ import annotations
@@ -30,7 +35,9 @@ from flexarm.sweep import plan_sweep, run_point, run_sweep
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-DEFAULT_SCENARIOS = ("scenarios/paper_rigid_fsmc.toml", "scenarios/openloop_bangbang.toml")
+TARGET_SCENARIO = "scenarios/retuned_flexible_composite.toml"   # the issue's target loop
+DEFAULT_SCENARIOS = (TARGET_SCENARIO, "scenarios/paper_rigid_fsmc.toml",
+                     "scenarios/openloop_bangbang.toml")
 SAMPLE = ("arm.tip_mass=uniform(0.15,0.25)", "arm.gear_stiffness=uniform(6000,9000)")
 TARGET_RUNS = 1000
 
@@ -93,6 +100,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", action="append", help="scenario file (repeatable)")
     ap.add_argument("--no-dask", action="store_true", help="local workers only")
     ap.add_argument("--out", default=str(HERE), help="folder of the result files")
+    ap.add_argument("--target-runs", type=int, default=0,
+                    help="also time one full N-run sweep of the target scenario")
     args = ap.parse_args(argv)
     scenarios = args.scenario or [str(ROOT / s) for s in DEFAULT_SCENARIOS]
     load_before = os.getloadavg()
@@ -122,6 +131,18 @@ def main(argv=None) -> int:
     finally:
         for cluster in clusters.values():
             cluster.close()
+    if args.target_runs > 0:
+        print(f"target: {args.target_runs} runs of {TARGET_SCENARIO}, 2 local workers ...",
+              flush=True)
+        plan = plan_sweep(str(ROOT / TARGET_SCENARIO), (), SAMPLE, samples=args.target_runs,
+                          seed=0)
+        la0 = os.getloadavg()
+        t = _time_sweep(plan, 1, workers=2)
+        results["target"] = {"scenario": TARGET_SCENARIO, "runs": args.target_runs,
+                             "wall_s": t["wall_s"]["median"], "limit_s": 60.0,
+                             "met": t["wall_s"]["median"] <= 60.0,
+                             "steady_runs_per_s": t["steady_runs_per_s"]["median"],
+                             "load_average_before": la0}
     results["load_average_after"] = os.getloadavg()
     out = Path(args.out)
     (out / "sweep_results.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -143,6 +164,14 @@ def _markdown(res: dict) -> str:
           "imports, loading the compiled kernels);",
           "* *steady*: runs/s between the first and the last stored run;",
           f"* *{TARGET_RUNS} runs*: first result + {TARGET_RUNS} / steady rate.", ""]
+    if "target" in res:
+        t = res["target"]
+        md += ["## Target: the full Monte Carlo", "",
+               f"{t['runs']} runs of `{t['scenario']}` (5 s flexible closed loop, re-tuned "
+               f"composite) on 2 local workers, one sweep timed end to end: "
+               f"**{t['wall_s']:.1f} s** (limit {t['limit_s']:.0f} s: "
+               f"{'met' if t['met'] else 'NOT met'}), steady {t['steady_runs_per_s']:.1f} "
+               f"runs/s; load average {t['load_average_before'][0]:.2f} before.", ""]
     for name, e in res["scenarios"].items():
         p, c = e["point"]["wall"], e["point"]["cpu"]
         per_run = c["build_s"] + c["simulate_s"]

@@ -163,9 +163,8 @@ def _bench_one_n(n, reps):
 def bench_modes(reps, ns=(1, 2, 4, 8, 12)):
     """Open loop (torque pulses from rest) per n; short runs for large n, scaled per second.
 
-    The composite is not designed per n: its discrete fast LQR is not available for every n
-    (the fast subsystem is not controllable at n = 12) and the cost of the plant path is what
-    grows with n.
+    Open loop rather than the composite: the cost of the plant path is what grows with n
+    (the controller's cost per sample is a few us at any n).
     """
     rows = [_bench_one_n(n, reps) for n in ns]
     base = rows[0]
@@ -187,7 +186,7 @@ def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
 
     rows = []
     try:
-        for nl in ("stiffened", "paper"):
+        for nl in ("stiffened", "paper", "linear"):
             for n in ns:
                 model = fa.ArmModel(n_modes=n, nonlinearity=nl)
                 arrays = fa.FlexiblePlant(model).arrays()
@@ -212,7 +211,12 @@ def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
                              "reps": reps})
     except Exception as e:  # the kernel is private and may change
         return {"rows": rows, "error": f"{type(e).__name__}: {e}"}
-    return {"rows": rows}
+    # per model: ns per RHS divided by n must not grow from n = 2 on (15 % allowance)
+    linear = {}
+    for nl in ("stiffened", "paper", "linear"):
+        per_n = [r["ns_per_rhs_min"] / r["n"] for r in rows if r["nonlinearity"] == nl]
+        linear[nl] = all(per_n[i + 1] <= per_n[i] * 1.15 for i in range(1, len(per_n) - 1))
+    return {"rows": rows, "linear_in_n": linear}
 
 
 # --- 4: controller step latency ------------------------------------------------------------
@@ -452,8 +456,7 @@ def report(r):
           "Open loop (torque pulses from rest), flexible plant; runs of "
           + ", ".join(f"{d:g} s (n = {n})" for n, d in MODE_DURATIONS.items())
           + ", scaled per simulated second. Substeps follow from the fastest mode "
-          "(omega_max h <= 0.25). The composite is not designed per n (its discrete fast LQR "
-          "fails at n = 12: fast subsystem not controllable).", "",
+          f"(omega_max h <= {fa.RK4().omega_h:g}, the default).", "",
           "| n | omega_max [rad/s] | substeps | mass points | open loop per sim. s | "
           "per substep [us] | per substep / n [us] | per RHS [ns] |",
           "|---|---|---|---|---|---|---|---|"]
@@ -465,17 +468,24 @@ def report(r):
     prof = r["rhs_profile"]
     L += ["", "Profile: ns per RHS evaluation of the raw compiled RK4 (`_plant_kernel.rk4_steps`, "
           "no loop / controller / recording), median [min, max] of 5:", "",
-          "| n | stiffened (default) [ns] | paper (quadratic) [ns] |", "|---|---|---|"]
+          "| n | stiffened (default) [ns] | paper (quadratic) [ns] | linear [ns] |",
+          "|---|---|---|---|"]
     by = {(row["nonlinearity"], row["n"]): row for row in prof["rows"]}
     for n in sorted({row["n"] for row in prof["rows"]}):
         cells = []
-        for nl in ("stiffened", "paper"):
+        for nl in ("stiffened", "paper", "linear"):
             row = by.get((nl, n))
             cells.append(f"{row['ns_per_rhs_median']:.0f} [{row['ns_per_rhs_min']:.0f}, "
                          f"{row['ns_per_rhs_max']:.0f}]" if row else "-")
-        L.append(f"| {n} | {cells[0]} | {cells[1]} |")
+        L.append(f"| {n} | {cells[0]} | {cells[1]} | {cells[2]} |")
     if "error" in prof:
         L.append(f"\nprofile stopped: {prof['error']}")
+    else:
+        L += ["", "Per RHS evaluation, cost / n not growing from n = 2 on (15 % allowance, "
+              "min of 5): " + ", ".join(f"{k} {met(v)}" for k, v in prof["linear_in_n"].items())
+              + ". The stiffened model's kinetic energy is quartic in q (its mass-point sums "
+              "are O(n^2) points of O(n^2) work at the sizes tried, O(n^4)); the quadratic "
+              "models cost O(n^2) through C, which the fixed cost hides up to n = 12."]
     py, nb = st["python_step"], st["compiled_step_numba_loop"]
     L += ["", "Linear in n after the step size: the per-substep cost divided by n must not grow "
           f"from n = 2 on (15 % noise allowance): {met(mo['no_worse_than_linear_after_step'])}.",
