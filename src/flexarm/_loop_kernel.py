@@ -131,7 +131,8 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             done += steps
             sub_count += steps
         if not _finite_and_bounded(x, bounds, sp[2]):
-            x_last[:] = x
+            for i in range(ns):
+                x_last[i] = x[i]
             return STATUS_DIVERGED, nrec, k
     # final state
     if sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
@@ -142,5 +143,6 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
         out_tau[nrec] = out_tau[nrec - 1] if nrec > 0 else 0.0
         reference_value(tr, rp, rtab, out_ref[nrec])
         nrec += 1
-    x_last[:] = x
+    for i in range(ns):
+        x_last[i] = x[i]
     return STATUS_OK, nrec, n_samples
