@@ -7,7 +7,7 @@ from numba import njit
 
 from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
 from ._control_kernel import control_step
-from ._plant_kernel import rk4_steps
+from ._plant_kernel import SP_EXACT, SP_RIGID, rk4_quadratic, rk4_rigid, rk4_stiffened
 
 REF_NONE, REF_SINE, REF_QUINTIC, REF_TABLE = range(4)
 
@@ -51,7 +51,17 @@ def reference_value(t, rp, rtab, out):
             k = m - 2
             f = 1.0
         else:
-            k = np.searchsorted(rtab[:, 0], t, side="right") - 1
+            # bisection for the last knot <= t (np.searchsorted side="right" minus one,
+            # written out: numba's searchsorted costs ~1 s of cold compile)
+            lo = 0
+            hi = m
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if rtab[mid, 0] <= t:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            k = lo - 1
             f = (t - rtab[k, 0]) / (rtab[k + 1, 0] - rtab[k, 0])
         for c in range(3):
             out[c] = (1.0 - f) * rtab[k, c + 1] + f * rtab[k + 1, c + 1]
@@ -102,6 +112,8 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
     nrec = 0
     t = t0
     sub_count = 0
+    rigid = sp[SP_RIGID] != 0.0
+    exact = sp[SP_EXACT] != 0.0
     for k in range(n_samples):
         t = t0 + k * Ts
         reference_value(t, rp, rtab, ref)
@@ -126,8 +138,18 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             steps = rec_sub - (sub_count % rec_sub)
             if steps > n_sub - done:
                 steps = n_sub - done
-            rk4_steps(t + done * hstep, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD,
-                      pb, pS, wk, dp, entry, work)
+            # the plant kinds dispatched here rather than through rk4_steps: every layer
+            # of compiled calls re-optimises and re-emits the linked RK4 bodies (~1.5 s)
+            ts = t + done * hstep
+            if rigid:
+                rk4_rigid(ts, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
+                          wk, dp, entry, work)
+            elif exact:
+                rk4_stiffened(ts, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD, pb,
+                              pS, wk, dp, entry, work)
+            else:
+                rk4_quadratic(ts, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD, pb,
+                              pS, wk, dp, entry, work)
             done += steps
             sub_count += steps
         if not _finite_and_bounded(x, bounds, sp[2]):
