@@ -125,24 +125,25 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, ou
         mk = pm[k]
         b = 0.0
         db = 0.0
-        for i in range(n):
-            b += pphi[k, i] * x[2 + i]
-            db += pphi[k, i] * x[nd + 2 + i]
         sig = 0.0
         nu = 0.0
         e = 0.0
-        for i in range(n):
+        for i in range(n):  # one pass: w = D q, v = D dq and the five point scalars
             wi = 0.0
-            ei = 0.0
+            vi = 0.0
             for j in range(n):
-                wi += pD[k, i, j] * x[2 + j]
-            for j in range(i + 1, n):
-                ei += pD[k, i, j] * x[nd + 2 + j]
+                d = pD[k, i, j]
+                wi += d * x[2 + j]
+                vi += d * x[nd + 2 + j]
             wk[o_w + i] = wi
+            qi = x[2 + i]
             dqi = x[nd + 2 + i]
-            sig += x[2 + i] * wi
+            ph = pphi[k, i]
+            b += ph * qi
+            db += ph * dqi
+            sig += qi * wi
             nu += dqi * wi
-            e += dqi * (pD[k, i, i] * dqi + 2.0 * ei)
+            e += dqi * vi
         m11 += 0.25 * mk * sig * sig
         f0 -= mk * (b * e + dth * sig * nu)
         cw = mk * (0.5 * dth2 * sig - e - 2.0 * dth * db)
