@@ -142,6 +142,24 @@ def _sgn(s, phi):
     return 0.0
 
 
+@njit(cache=True, inline="always")
+def last_knot_at_or_before(tab, t):
+    """Largest k with tab[k, 0] <= t (tab[0, 0] <= t assumed), by bisection.
+
+    np.searchsorted(side="right") - 1, written out: numba's searchsorted costs about 1 s
+    of cold compile in each kernel that uses it.
+    """
+    lo = 0
+    hi = tab.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if tab[mid, 0] <= t:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo - 1
+
+
 @njit(cache=True)
 def _table_value(tab, t):
     """Zero-order hold lookup of column 1 of a (m, 2) table sorted by column 0."""
@@ -150,10 +168,7 @@ def _table_value(tab, t):
         return 0.0
     if t < tab[0, 0]:
         return 0.0
-    k = np.searchsorted(tab[:, 0], t, side="right") - 1
-    if k >= m:
-        k = m - 1
-    return tab[k, 1]
+    return tab[last_knot_at_or_before(tab, t), 1]
 
 
 @njit(cache=True)

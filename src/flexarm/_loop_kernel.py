@@ -6,7 +6,7 @@ import numpy as np
 from numba import njit
 
 from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
-from ._control_kernel import control_step
+from ._control_kernel import control_step, last_knot_at_or_before
 from ._plant_kernel import SP_EXACT, SP_RIGID, rk4_quadratic, rk4_rigid, rk4_stiffened
 
 REF_NONE, REF_SINE, REF_QUINTIC, REF_TABLE = range(4)
@@ -51,17 +51,7 @@ def reference_value(t, rp, rtab, out):
             k = m - 2
             f = 1.0
         else:
-            # bisection for the last knot <= t (np.searchsorted side="right" minus one,
-            # written out: numba's searchsorted costs ~1 s of cold compile)
-            lo = 0
-            hi = m
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if rtab[mid, 0] <= t:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            k = lo - 1
+            k = last_knot_at_or_before(rtab, t)
             f = (t - rtab[k, 0]) / (rtab[k + 1, 0] - rtab[k, 0])
         for c in range(3):
             out[c] = (1.0 - f) * rtab[k, c + 1] + f * rtab[k + 1, c + 1]
