@@ -107,6 +107,19 @@ def main(argv=None) -> int:
     load_before = os.getloadavg()
     results = {"cores": os.cpu_count(), "runs": args.runs, "reps": args.reps,
                "sample": list(SAMPLE), "load_average_before": load_before, "scenarios": {}}
+    # first, while no Dask cluster idles on the cores
+    if args.target_runs > 0:
+        print(f"target: {args.target_runs} runs of {TARGET_SCENARIO}, 2 local workers ...",
+              flush=True)
+        plan = plan_sweep(str(ROOT / TARGET_SCENARIO), (), SAMPLE, samples=args.target_runs,
+                          seed=0)
+        la0 = os.getloadavg()
+        t = _time_sweep(plan, 1, workers=2)
+        results["target"] = {"scenario": TARGET_SCENARIO, "runs": args.target_runs,
+                             "wall_s": t["wall_s"]["median"], "limit_s": 60.0,
+                             "met": t["wall_s"]["median"] <= 60.0,
+                             "steady_runs_per_s": t["steady_runs_per_s"]["median"],
+                             "load_average_before": la0}
     clusters = {}
     if not args.no_dask:
         from distributed import LocalCluster
@@ -131,18 +144,6 @@ def main(argv=None) -> int:
     finally:
         for cluster in clusters.values():
             cluster.close()
-    if args.target_runs > 0:
-        print(f"target: {args.target_runs} runs of {TARGET_SCENARIO}, 2 local workers ...",
-              flush=True)
-        plan = plan_sweep(str(ROOT / TARGET_SCENARIO), (), SAMPLE, samples=args.target_runs,
-                          seed=0)
-        la0 = os.getloadavg()
-        t = _time_sweep(plan, 1, workers=2)
-        results["target"] = {"scenario": TARGET_SCENARIO, "runs": args.target_runs,
-                             "wall_s": t["wall_s"]["median"], "limit_s": 60.0,
-                             "met": t["wall_s"]["median"] <= 60.0,
-                             "steady_runs_per_s": t["steady_runs_per_s"]["median"],
-                             "load_average_before": la0}
     results["load_average_after"] = os.getloadavg()
     out = Path(args.out)
     (out / "sweep_results.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -20,6 +20,8 @@ Slow laws act on the joint angle, with :math:`e = \theta_J - \theta^*`,
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import _control_kernel as ck
@@ -346,6 +348,21 @@ def _expand_weights(Q, n):
     return np.diag(q)
 
 
+@functools.lru_cache(maxsize=64)
+def _dlqr_scaled_gain(params, n_modes, nonlinearity, sample_time, q_diag, R, form):
+    """The discrete fast LQR gain on the scaled states (a tuple, for the cache)."""
+    import control
+
+    sp = SingularPerturbation(ArmModel(params, n_modes, nonlinearity))
+    sp.check_controllable(form)
+    A, B = sp.fast_subsystem(form, "physical")
+    S = sp.scaling()
+    Qp = S[:, None] * np.diag(q_diag) * S[None, :]
+    sysd = control.c2d(control.ss(A, B, np.eye(A.shape[0]), 0), sample_time, "zoh")
+    Kp, _, _ = control.dlqr(sysd.A, sysd.B, Qp, np.atleast_2d(R))
+    return tuple(np.asarray(Kp).ravel() / S)
+
+
 class FastFeedback:
     """Fast state feedback tau_f = -K_f x_f on the scaled fast states (paper eq. 26, IV.B).
 
@@ -388,17 +405,13 @@ class FastFeedback:
         above the Nyquist frequency (3,142 rad/s), so a continuous-time gain applied by
         a sampled controller can destabilise the loop.
         """
-        import control
-
-        sp = SingularPerturbation(model)
-        sp.check_controllable(form)
-        A, B = sp.fast_subsystem(form, "physical")
-        S = sp.scaling()
         Qs = _expand_weights(Q, model.n_modes)
-        Qp = S[:, None] * Qs * S[None, :]
-        sysd = control.c2d(control.ss(A, B, np.eye(A.shape[0]), 0), sample_time, "zoh")
-        Kp, _, _ = control.dlqr(sysd.A, sysd.B, Qp, np.atleast_2d(float(R)))
-        return cls(model, np.asarray(Kp).ravel() / S,
+        if not (np.isfinite(R) and float(np.asarray(R).ravel()[0]) > 0):
+            raise ConfigError(f"controller.fast.R = {R} is out of range: must be > 0")
+        # a sweep keeps the controller's nominal model at every point: design it once
+        K = _dlqr_scaled_gain(model.params, model.n_modes, model.nonlinearity,
+                              float(sample_time), tuple(np.diag(Qs)), float(R), form)
+        return cls(model, np.array(K),
                    source=f"discrete lqr ({form} fast subsystem, Ts = {sample_time:g} s)")
 
     @classmethod
