@@ -237,8 +237,11 @@ def test_kill_at_any_moment_then_resume(scenarios, tmp_path, capsys):
     """
     import psutil
 
-    n = 40
-    scenario = scenarios / "fsmc.toml"
+    # enough work that the sweep is still running when it is killed: at 0.5 s a rigid
+    # run takes about 1 ms, and 40 of them could finish between the poll and the kill
+    n = 200
+    scenario = tmp_path / "fsmc_long.toml"
+    scenario.write_text(FSMC.replace("duration = 0.5", "duration = 3.0"))
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "flexarm.cli", "sweep", str(scenario), "--out", str(out),
            "--sample", MC[0], "--samples", str(n), "--seed", "7", "--workers", "2"]
