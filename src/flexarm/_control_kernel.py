@@ -4,6 +4,10 @@ Every built-in controller is the composite ``tau = sat(tau_slow + tau_fast)``: a
 (one of the codes below) plus an optional fast state feedback on the deviations of the
 flexible states from their quasi-steady values.  Parameters travel in a flat float array
 ``cp`` (indices ``CP_*``), the controller's memory in ``cs`` (indices ``CS_*``).
+
+The small helpers are inlined into their callers (``inline="always"``): each separately
+compiled numba function is its own LLVM library, compiled and linked again into every
+caller, which cost about a second of the cold ``flexarm reproduce``.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ OUT_CENTRES = np.linspace(-OUT_UNIVERSE, OUT_UNIVERSE, 7)
 OUT_HALF_WIDTH = 2.0 * OUT_UNIVERSE / 6.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _nzp(x, u, mu):
     """Memberships of N, Z, P: triangles (-u,-u,0), (-u,0,u), (0,u,u); x saturated to [-u,u]."""
     if x > u:
@@ -115,7 +119,7 @@ def fuzzy_output(sn, dsn, defuzz, tnorm, grid, rules, centres, half_width):
     return moment / area
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sat(x, limit):
     if limit > 0.0:
         if x > limit:
@@ -125,7 +129,7 @@ def _sat(x, limit):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sgn(s, phi):
     """sgn(s), or its boundary-layer version sat(s/phi) when phi > 0."""
     if phi > 0.0:
@@ -160,7 +164,7 @@ def last_knot_at_or_before(tab, t):
     return lo - 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _table_value(tab, t):
     """Zero-order hold lookup of column 1 of a (m, 2) table sorted by column 0."""
     m = tab.shape[0]
@@ -171,7 +175,7 @@ def _table_value(tab, t):
     return tab[last_knot_at_or_before(tab, t), 1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def slow_law(t, y, r, dr, ddr, cp, cs, tab, grid, rules, centres, half_width, nd):
     """Torque of the slow (rigid-body) law from the joint angle and rate in y."""
     code = int(cp[CP_CODE])

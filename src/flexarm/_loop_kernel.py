@@ -61,7 +61,7 @@ def reference_value(t, rp, rtab, out):
         out[2] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _measure(x, y, k, noise, quant):
     """y = x + noise[k], then the encoder angles (theta_M, theta_J) quantised."""
     for i in range(x.shape[0]):
@@ -74,7 +74,7 @@ def _measure(x, y, k, noise, quant):
             y[i] = np.round(y[i] / quant[i]) * quant[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _finite_and_bounded(x, bounds, N):
     """All states finite and within bounds[:ns]; gear deflection within bounds[ns]."""
     ns = x.shape[0]
