@@ -25,7 +25,7 @@ from flexarm import (
     OpenLoop,
     simulate,
 )
-from lagrange_util import numeric_accelerations
+from lagrange_util import lagrange_equations, numeric_accelerations
 
 # Table I with every optional effect switched on (damping, tip rotary inertia)
 DAMPED = TABLE_I.replace(modal_damping=(0.01, 0.03), joint_damping=0.05, motor_damping=1e-4,
@@ -301,13 +301,7 @@ def _derive(nonlinearity, n=N_SYM):
     Vpot = half * K * (Q[1] - Q[0] / Ngr) ** 2 + half * EI * integrate_terms(bend)
     R = (half * cJ * (V[0] / Ngr - V[1]) ** 2 + half * cM * V[0] ** 2
          + half * sum(cq[i] * V[2 + i] ** 2 for i in range(n)))
-    force = [tauM, tauJ] + [0] * n
-    nd = n + 2
-    # d/dt dT/dv_k = sum_j d2T/dv_k dv_j a_j + sum_j d2T/dv_k dQ_j v_j (T has no explicit t)
-    M = sp.Matrix(nd, nd, lambda a, b: sp.diff(T, V[a], V[b]))
-    f = sp.Matrix([force[k] - sum(sp.diff(T, V[k], Q[j]) * V[j] for j in range(nd))
-                   + sp.diff(T, Q[k]) - sp.diff(Vpot, Q[k]) - sp.diff(R, V[k])
-                   for k in range(nd)])
+    M, f = lagrange_equations(T, Vpot, R, [tauM, tauJ] + [0] * n, Q, V)
     syms = dict(L=L, rhoA=rhoA, mp=mp, Jp=Jp, JJ=JJ, JM=JM, K=K, N=Ngr, EI=EI, cJ=cJ, cM=cM,
                 cq=cq, tauM=tauM, tauJ=tauJ, pL=pL, dL=dL, SL=SL)
     return M, f, Q, V, x, syms

@@ -34,7 +34,7 @@ from flexarm.model import (
     foreshortening_points,
     slope_integral,
 )
-from lagrange_util import numeric_accelerations
+from lagrange_util import lagrange_equations, numeric_accelerations
 
 # every optional effect on: damping, tip rotary inertia
 DAMPED = TABLE_I.replace(modal_damping=0.01, joint_damping=0.05, motor_damping=1e-4,
@@ -555,12 +555,7 @@ def _lagrange(n):
           + half * V4)
     R = (half * cJ * (V[0] / Ngr - V[1]) ** 2 + half * cM * V[0] ** 2
          + half * sum(cq[i] * dq[i] ** 2 for i in range(n)))
-    force = [tauM, tauJ] + [0] * n
-    nd = n + 2
-    M = sp.Matrix(nd, nd, lambda r, c: sp.diff(T, V[r], V[c]))
-    f = sp.Matrix([force[k] - sum(sp.diff(T, V[k], Q[j]) * V[j] for j in range(nd))
-                   + sp.diff(T, Q[k]) - sp.diff(Vp, Q[k]) - sp.diff(R, V[k])
-                   for k in range(nd)])
+    M, f = lagrange_equations(T, Vp, R, [tauM, tauJ] + [0] * n, Q, V)
     syms = dict(JM=JM, JJ=JJ, Jp=Jp, K=K, N=Ngr, cJ=cJ, cM=cM, cq=cq, w2=w2, dL=dL,
                 tauM=tauM, tauJ=tauJ, X=X, P=P, D=D, B=Bs, S=Ss)
     return M, f, Q, V, syms, (integrals, bend_integrals)
