@@ -87,8 +87,8 @@ def _finite_and_bounded(x, bounds, N):
 
 @njit(cache=True)
 def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                pS, wk, dp, entry, cp, cs, kf, aq, ctab, grid, rules, centres, half_width, rp, rtab,
-                noise, quant, bounds, out_t, out_x, out_tau, out_ref, x_last):
+                pS, wk, nm, dp, entry, cp, cs, kf, aq, ctab, grid, rules, centres, half_width,
+                rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, x_last):
     """Run ``n_samples`` controller periods; record every ``rec_sub`` RK4 substeps.
 
     Returns (status, number of records, index of the offending sample).
@@ -133,13 +133,13 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             ts = t + done * hstep
             if rigid:
                 rk4_rigid(ts, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                          wk, dp, entry, work)
+                          wk, nm, dp, entry, work)
             elif exact:
                 rk4_stiffened(ts, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                              pS, wk, dp, entry, work)
+                              pS, wk, nm, dp, entry, work)
             else:
                 rk4_quadratic(ts, x, tau, hstep, steps, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                              pS, wk, dp, entry, work)
+                              pS, wk, nm, dp, entry, work)
             done += steps
             sub_count += steps
         if not _finite_and_bounded(x, bounds, sp[2]):

@@ -2,7 +2,7 @@
 
 These mirror :meth:`flexarm.model.ArmModel.accelerations` (the readable reference) and
 are tested against it.  The plant arrays are
-``(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk)``, see
+``(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm)``, see
 :meth:`flexarm.simulation.FlexiblePlant.arrays`:
 
 * ``sp`` packs the scalar parameters (indices ``SP_*`` below);
@@ -16,7 +16,8 @@ are tested against it.  The plant arrays are
   ``flexarm.model.compressed_bending``); one of the two is empty, both are for the other
   models (their V is 1/2 q^T Omega^2 q);
 * ``wk``: scratch space of the ``"stiffened"`` link solve ((n+1)^2 + 2n + 1 values), so
-  that the RHS allocates nothing.  It is written by every call: one array tuple per loop.
+  that the RHS allocates nothing.  It is written by every call: one array tuple per loop;
+* ``nm``: the size marker of :func:`size_marker` (the mode count as a tuple length).
 """
 
 from __future__ import annotations
@@ -39,6 +40,26 @@ def scratch_size(n: int) -> int:
     return (n + 1) * (n + 1) + 2 * n + 1
 
 
+# Mode counts up to this one get kernels compiled for that n (a separate specialisation
+# each): with the loop trip counts known, LLVM unrolls the small loops of the link, and the
+# stiffened RHS runs 1.6x (n = 1, 2) to 1.8x (n = 4) faster.  Larger n use the generic code.
+SPECIALISED_MAX_N = 4
+
+
+def size_marker(n: int) -> tuple:
+    """The ``nm`` entry of the plant arrays: a tuple of length n (n <= SPECIALISED_MAX_N),
+    whose length numba knows at compile time, or () for the generic kernel."""
+    return (0,) * n if n <= SPECIALISED_MAX_N else ()
+
+
+@njit(cache=True, inline="always")
+def mode_count(h, nm):
+    """n: a compile-time constant when ``nm`` carries it (see :func:`size_marker`)."""
+    if len(nm) > 0:
+        return len(nm)
+    return h.shape[0]
+
+
 @njit(cache=True, inline="always")
 def disturbance_value(t, dp):
     """dp = [kind, amplitude, angular frequency, phase, offset]; kind 0 none, 1 sine.
@@ -50,7 +71,7 @@ def disturbance_value(t, dp):
 
 
 @njit(cache=True, inline="always")
-def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, out):
+def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, out):
     """Link accelerations (ddtheta_J, ddq) of the ``"stiffened"`` model into out[nd+1:].
 
     With w = D q, sigma = q.w, nu = dq.w, e = dq^T D dq, b = phi.q, db = phi.dq at each
@@ -73,7 +94,7 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, ou
     The SPD (n+1) block is solved by Cholesky.  O(P n^2) per call (plus V_4), nothing
     allocated.
     """
-    n = h.shape[0]
+    n = mode_count(h, nm)
     nd = n + 2
     m = n + 1
     o_f = m * m          # wk layout: M (m*m, row-major) | f (m) | w (n)
@@ -212,18 +233,18 @@ def _drive(t, x, tau_m, sp, dp, entry, out, nd):
 
 
 @njit(cache=True, inline="always")
-def stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+def stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
     """dx/dt of the ``"stiffened"`` n-mode plant (see model.ArmModel for the equations)."""
-    nd = h.shape[0] + 2
+    nd = mode_count(h, nm) + 2
     f_hub = _drive(t, x, tau_m, sp, dp, entry, out, nd)
-    foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, out)
+    foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, out)
 
 
 @njit(cache=True, inline="always")
-def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
     """dx/dt of the quadratic models: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2], solved
     through the Schur complement (see model.ArmModel)."""
-    n = h.shape[0]
+    n = mode_count(h, nm)
     nd = n + 2
     f_hub = _drive(t, x, tau_m, sp, dp, entry, out, nd)
     dthj = x[nd + 1]
@@ -248,12 +269,12 @@ def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, e
 
 
 @njit(cache=True, inline="always")
-def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
     """Slow (rigid) model, eq. 22, in the flexible state layout: theta_M = N theta_J, q = 0.
 
     ddtheta = N tau / (I_0 + N^2 J_M) (+ the disturbance at its entry point).
     """
-    n = h.shape[0]
+    n = mode_count(h, nm)
     nd = n + 2
     N = sp[SP_N]
     ms = sp[SP_MS]
@@ -274,14 +295,14 @@ def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry
 
 
 @njit(cache=True)
-def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out):
+def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
     """dx/dt of whichever plant the arrays describe (single evaluations, tests)."""
     if sp[SP_RIGID] != 0.0:
-        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
+        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out)
     elif sp[SP_EXACT] != 0.0:
-        stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
+        stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out)
     else:
-        quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
+        quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out)
 
 
 # One compiled RK4 per plant kind, each with its own right-hand side inlined once: a
@@ -290,9 +311,9 @@ def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry, out)
 # it cost 2x, measured).  error_model="numpy": no zero-division checks in the hot
 # loop; a non-finite state is caught by the closed loop's divergence test instead.
 @njit(cache=True, error_model="numpy")
-def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
-                  entry, work):
-    ns = x.shape[0]
+def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
+                  dp, entry, work):
+    ns = 2 * mode_count(h, nm) + 4
     xt = work[4]
     for _ in range(nsteps):
         for st in range(4):  # one call site: the RHS is inlined once
@@ -306,8 +327,8 @@ def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            stiffened_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
-                          entry, work[st])
+            stiffened_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
+                          dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
@@ -315,9 +336,9 @@ def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
-                  entry, work):
-    ns = x.shape[0]
+def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
+                  dp, entry, work):
+    ns = 2 * mode_count(h, nm) + 4
     xt = work[4]
     for _ in range(nsteps):
         for st in range(4):  # one call site: the RHS is inlined once
@@ -331,8 +352,8 @@ def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            quadratic_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
-                          entry, work[st])
+            quadratic_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
+                          dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
@@ -340,9 +361,9 @@ def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
-              entry, work):
-    ns = x.shape[0]
+def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
+              dp, entry, work):
+    ns = 2 * mode_count(h, nm) + 4
     xt = work[4]
     for _ in range(nsteps):
         for st in range(4):  # one call site: the RHS is inlined once
@@ -356,8 +377,8 @@ def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp,
-                      entry, work[st])
+            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
+                      dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
@@ -365,17 +386,17 @@ def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
 
 
 @njit(cache=True)
-def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, dp, entry,
-              work):
+def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp,
+              entry, work):
     """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
 
     ``work`` is a (5, len(x)) scratch array.  The torque is held constant (ZOH).
     """
     if sp[SP_RIGID] != 0.0:
         return rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                         wk, dp, entry, work)
+                         wk, nm, dp, entry, work)
     if sp[SP_EXACT] != 0.0:
         return rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                             pS, wk, dp, entry, work)
+                             pS, wk, nm, dp, entry, work)
     return rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                         wk, dp, entry, work)
+                         wk, nm, dp, entry, work)

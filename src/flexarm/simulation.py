@@ -49,13 +49,14 @@ class _Plant:
         return self.model.layout.size
 
     def arrays(self):
-        """(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk) for the compiled kernels.
+        """(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm) for the compiled kernels.
 
         ``pm``, ``pphi``, ``pD`` are the mass points of the ``"stiffened"`` model
         (:attr:`ArmModel.kernel_points`; empty otherwise), ``pb``, ``pS`` its quartic
         bending energy (:attr:`ArmModel.kernel_bending`: bending points or their
         compressed form, one of them empty; both empty otherwise) and ``wk`` the kernel's
-        scratch space.  Build one tuple per simulation: the kernel writes into ``wk``.
+        scratch space, ``nm`` the size marker (``_plant_kernel.size_marker``).  Build one
+        tuple per simulation: the kernel writes into ``wk``.
         """
         m = self.model
         p = m.params
@@ -80,7 +81,7 @@ class _Plant:
             pb, pS = np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
         return (sp, m.h.copy(), m.omega2.copy(), m.modal_c.copy(),
                 np.ascontiguousarray(m.C), pm, pphi, pD, pb, pS,
-                np.zeros(pk.scratch_size(n)))
+                np.zeros(pk.scratch_size(n)), pk.size_marker(n))
 
     def rhs(self, t, x, tau_m, disturbance=None):
         """dx/dt through the compiled kernel (for tests and solve_ivp references)."""
