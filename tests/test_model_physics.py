@@ -15,6 +15,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import eigh
 from sympy.physics.mechanics import dynamicsymbols
 
+from energy_util import dop853_energy_run
 from fe_beam import chain_frequencies as fe_chain
 from fe_beam import from_params
 from flexarm import (
@@ -457,11 +458,8 @@ def test_energy_conserved_dop853(nonlinearity, tip):
     """
     model = _model(SOFT, 2, nonlinearity)
     x0 = _energy_x0(model, tip, 6.0)
-    sol = solve_ivp(model.rhs, (0.0, 10.0), x0, method="DOP853", rtol=1e-10, atol=1e-12,
-                    t_eval=np.linspace(0.0, 10.0, 201))
-    assert sol.success
-    E = np.array([model.energy(y) for y in sol.y.T])
-    assert np.abs(E - E[0]).max() / E[0] < 1e-7
+    drift, sol = dop853_energy_run(model, x0)
+    assert drift < 1e-7
     # the motion is not trivial: the hub angle and tip deflection change a lot
     assert np.ptp(sol.y[1]) > 10.0
     assert np.ptp(model.tip_deflection(sol.y.T)) > tip

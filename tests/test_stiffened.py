@@ -22,9 +22,10 @@ import pytest
 import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.integrate import quad, solve_ivp
+from scipy.integrate import quad
 from scipy.linalg import eigh
 
+from energy_util import dop853_energy_run
 from flexarm import NONLINEARITIES, RK4, TABLE_I, ArmModel, FlexiblePlant, OpenLoop, simulate
 from flexarm import _plant_kernel as pk
 from flexarm.model import (
@@ -663,11 +664,8 @@ def test_energy_conserved_dop853():
     x0[3] = -0.015 / model.modes.tip[1]
     x0[model.layout.dtheta_J] = 6.0
     x0[model.layout.dtheta_M] = model.params.gear_ratio * 6.0
-    sol = solve_ivp(model.rhs, (0.0, 10.0), x0, method="DOP853", rtol=1e-10, atol=1e-12,
-                    t_eval=np.linspace(0.0, 10.0, 201))
-    assert sol.success
-    E = np.array([model.energy(y) for y in sol.y.T])
-    assert np.abs(E - E[0]).max() / E[0] < 1e-7
+    drift, sol = dop853_energy_run(model, x0)
+    assert drift < 1e-7
     assert np.ptp(sol.y[1]) > 10.0
     assert np.ptp(model.tip_deflection(sol.y.T)) > 0.15
 
