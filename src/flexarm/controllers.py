@@ -336,6 +336,13 @@ def fast_lqr(A, B, Q, R):
     return np.asarray(K), np.asarray(S), np.asarray(E)
 
 
+def _fast_R(R) -> float:
+    r = float(np.asarray(R, float).ravel()[0])
+    if not (np.isfinite(r) and r > 0):
+        raise ConfigError(f"controller.fast.R = {R} is out of range: must be > 0")
+    return r
+
+
 def _expand_weights(Q, n):
     q = np.asarray(Q, float).ravel()
     if q.size == 4:  # per-kind weights of the paper: (q, dq, delta, ddelta), for any n
@@ -391,8 +398,7 @@ class FastFeedback:
         sp = SingularPerturbation(model)
         sp.check_controllable(form)
         A, B = sp.fast_subsystem(form, "scaled")
-        if not (np.isfinite(R) and float(np.asarray(R).ravel()[0]) > 0):
-            raise ConfigError(f"controller.fast.R = {R} is out of range: must be > 0")
+        R = _fast_R(R)
         K, _, _ = fast_lqr(A, B, _expand_weights(Q, model.n_modes), R)
         return cls(model, K, source=f"lqr ({form} fast subsystem)")
 
@@ -406,11 +412,10 @@ class FastFeedback:
         a sampled controller can destabilise the loop.
         """
         Qs = _expand_weights(Q, model.n_modes)
-        if not (np.isfinite(R) and float(np.asarray(R).ravel()[0]) > 0):
-            raise ConfigError(f"controller.fast.R = {R} is out of range: must be > 0")
+        R = _fast_R(R)
         # a sweep keeps the controller's nominal model at every point: design it once
         K = _dlqr_scaled_gain(model.params, model.n_modes, model.nonlinearity,
-                              float(sample_time), tuple(np.diag(Qs)), float(R), form)
+                              float(sample_time), tuple(np.diag(Qs)), R, form)
         return cls(model, np.array(K),
                    source=f"discrete lqr ({form} fast subsystem, Ts = {sample_time:g} s)")
 
