@@ -52,8 +52,8 @@ def _point_costs(plan, n=5) -> dict:
     CPU time as well as wall time: on a shared machine the CPU time is what one point
     costs, whatever else runs.
     """
+    from flexarm import simulate
     from flexarm.scenario import build, resolve
-    from flexarm.simulation import simulate
 
     run_point(plan.job(0))  # load the compiled kernels outside the timing
     wall = {"build_s": [], "simulate_s": []}

@@ -180,9 +180,9 @@ def bench_modes(reps, ns=(1, 2, 4, 8, 12)):
 def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
     """ns per plant RHS evaluation of the raw compiled RK4 (no loop, no controller, no
     recording), for the default "stiffened" model (foreshortening point sums) and the
-    quadratic "paper" model.  Uses the private kernel ``_plant_kernel.rk4_steps``; returns
+    quadratic "paper" model.  Uses the private kernel ``flexarm.arm.kernel.rk4_steps``; returns
     the error text if its signature has changed."""
-    from flexarm import _plant_kernel as pk
+    from flexarm.arm import kernel as pk
 
     rows = []
     try:
@@ -223,7 +223,7 @@ def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
 def _numba_step_loop():
     from numba import njit
 
-    from flexarm._control_kernel import control_step
+    from flexarm.control.kernel import control_step
 
     @njit(cache=False)
     def loop(ys, ts, refs, cp, cs, kf, aq, tab, grid, rules, centres, half_width):
@@ -237,7 +237,7 @@ def _numba_step_loop():
 
 
 def bench_step(calls=20000, batch=100):
-    from flexarm import _control_kernel as ck
+    from flexarm.control import kernel as ck
 
     model = fa.ArmModel(n_modes=2)
     x0 = on_reference_state(model)
@@ -466,7 +466,8 @@ def report(r):
                  f"{row['openloop_per_substep_us']:.2f} | {pn:.2f} | "
                  f"{row['ns_per_rhs_eval']:.0f} |")
     prof = r["rhs_profile"]
-    L += ["", "Profile: ns per RHS evaluation of the raw compiled RK4 (`_plant_kernel.rk4_steps`, "
+    L += ["", "Profile: ns per RHS evaluation of the raw compiled RK4 "
+          "(`flexarm.arm.kernel.rk4_steps`, "
           "no loop / controller / recording), median [min, max] of 5:", "",
           "| n | stiffened (default) [ns] | paper (quadratic) [ns] | linear [ns] |",
           "|---|---|---|---|"]

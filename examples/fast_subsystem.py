@@ -7,7 +7,7 @@ K_opt, and shows why the continuous gain fails when sampled at 1 ms.
 import numpy as np
 
 import flexarm as fa
-from flexarm.analysis import sampled_closed_loop
+from flexarm.control.analysis import sampled_closed_loop
 
 model = fa.ArmModel(n_modes=1)
 sp = fa.SingularPerturbation(model)

@@ -10,7 +10,7 @@ the fast loop (docs/flexible-design-notes.md).
 import numpy as np
 
 import flexarm as fa
-from flexarm.metrics import run_metrics
+from flexarm.sim import run_metrics
 
 model = fa.ArmModel(n_modes=2)                  # default "stiffened" plant
 design = fa.design_flexible(model, sample_time=1e-3)

@@ -5,7 +5,7 @@ Euler-Bernoulli beam, Hermite cubic elements with the consistent mass matrix, no
 degrees of freedom (w, w') at every node.
 
 * :func:`clamped_frequencies`: the beam clamped at x = 0 with a point mass m_p and a
-  rotary inertia J_p at x = L (the ``clamped-mass`` problem of ``flexarm.modes``).
+  rotary inertia J_p at x = L (the ``clamped-mass`` problem of ``flexarm.arm.modes``).
 * :func:`chain_frequencies`: the whole drive chain.  The beam is described by its *total*
   transverse displacement w(x) = x theta_J + u(x) (the hub-frame deflection u plus the rigid
   rotation of the hub), so its root node has w(0) = 0 and w'(0) = theta_J: the hub rotation

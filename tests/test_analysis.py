@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import flexarm as fa
-from flexarm import _control_kernel as ck
-from flexarm.analysis import (
+from flexarm.control import kernel as ck
+from flexarm.control.analysis import (
     controller_gain,
     controller_linearization,
     pole_summary,

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import flexarm as fa
-from flexarm.analysis import sampled_closed_loop
-from flexarm.metrics import run_metrics
+from flexarm.control.analysis import sampled_closed_loop
 from flexarm.scenario import load_scenario
+from flexarm.sim import run_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,6 @@
 """The paper's 9-rule fuzzy table (section IV.A) against scikit-fuzzy.
 
-Sets (``_control_kernel``): inputs N = trimf[-U, -U, 0], Z = [-U, 0, U], P = [0, U, U] with
+Sets (``flexarm.control.kernel``): inputs N = trimf[-U, -U, 0], Z = [-U, 0, U], P = [0, U, U] with
 U = 2 for s and 4 for ds; outputs NB..PB centred at linspace(-2, 2, 7), half width 2/3, the
 edge sets truncated at the universe (NB = trimf[-2, -2, -4/3], PB = [4/3, 2, 2]).  Inputs
 beyond the universes are saturated (skfuzzy's ``clip_to_bounds`` does the same).

@@ -38,7 +38,7 @@ from flexarm import (
     Sine,
     simulate,
 )
-from flexarm import _plant_kernel as pk
+from flexarm.arm import kernel as pk
 
 # the measured numbers above are for the paper's model; the composite loop chatters (sgn)
 # and its sensitivity to the integration error depends on the trajectory

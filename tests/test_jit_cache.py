@@ -18,9 +18,10 @@ def test_hash_changes_with_any_kernel_source(tmp_path, monkeypatch):
     # copy the kernel sources, edit one, and the key changes
     src = os.path.dirname(_jit.__file__)
     for name in _jit.KERNEL_SOURCES:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes(open(os.path.join(src, name), "rb").read())
     monkeypatch.setattr(_jit, "__file__", str(tmp_path / "_jit.py"))
     before = _jit.kernel_source_hash()
-    with open(tmp_path / "_plant_kernel.py", "a") as fh:
+    with open(tmp_path / "arm" / "kernel.py", "a") as fh:
         fh.write("\n# edited\n")
     assert _jit.kernel_source_hash() != before

@@ -155,7 +155,7 @@ def test_modal_damping_list_length_mismatch():
 
 @pytest.mark.parametrize("n", [0, 41, -1, 2.5, 2.0, "2", None, True])
 def test_n_modes_out_of_range(n):
-    assert flexarm.modes.MAX_MODES == 40
+    assert flexarm.arm.modes.MAX_MODES == 40
     with pytest.raises(ConfigError) as err:
         clamped_mass_modes(TABLE_I, n)
     _one_line_naming(err, "model.n_modes")

@@ -18,7 +18,7 @@ from flexarm import (
     SingularPerturbation,
     controllable,
 )
-from flexarm import perturbation as pert
+from flexarm.control import perturbation as pert
 
 
 @pytest.fixture(scope="module")

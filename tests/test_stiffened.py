@@ -27,8 +27,8 @@ from scipy.linalg import eigh
 
 from energy_util import dop853_energy_run
 from flexarm import NONLINEARITIES, RK4, TABLE_I, ArmModel, FlexiblePlant, OpenLoop, simulate
-from flexarm import _plant_kernel as pk
-from flexarm.model import (
+from flexarm.arm import kernel as pk
+from flexarm.arm.quadrature import (
     bending_points,
     compressed_bending,
     compressed_points,
@@ -204,7 +204,7 @@ def test_compressed_points(n, tol):
     assert np.abs(pd - pd_ref).max() < 1e-14 * np.abs(pd_ref).max()
     # the same RHS through the kernel with the plain Gauss points
     plain = ArmModel(DAMPED, n, "stiffened")
-    plain.__dict__["kernel_points"] = (pts.m, pts.phi, pts.D)   # cached_property override
+    plain.link.__dict__["kernel_points"] = (pts.m, pts.phi, pts.D)  # cached_property override
     assert compressed_points(pts) is not None
     rng = np.random.default_rng(5)
     for _ in range(10):
@@ -224,10 +224,10 @@ def test_mass_points_converged(n):
     model = ArmModel(DAMPED, n, "stiffened")
     rng = np.random.default_rng(n)
     fine = ArmModel(DAMPED, n, "stiffened")
-    fine.__dict__["points"] = foreshortening_points(
+    fine.link.__dict__["points"] = foreshortening_points(
         fine.modes, int(96 + 6 * np.ceil(fine.modes.beta_L.max())))
     coarse = ArmModel(DAMPED, n, "stiffened")
-    coarse.__dict__["points"] = foreshortening_points(coarse.modes, 8 + 4 * n)
+    coarse.link.__dict__["points"] = foreshortening_points(coarse.modes, 8 + 4 * n)
     for _ in range(5):
         x = _state(model, rng, tip=0.5 * DAMPED.length)
         for other in (fine, coarse):
@@ -634,7 +634,7 @@ def test_accelerations_match_sympy_lagrange(n):
     # stiffened model without its quartic bending term
     t = ArmModel(DAMPED, n, "stiffened_second_order")
     flat = ArmModel(DAMPED, n, "stiffened")
-    flat.__dict__["bending"] = dataclasses.replace(flat.bending,
+    flat.link.__dict__["bending"] = dataclasses.replace(flat.bending,
                                                    c=np.zeros_like(flat.bending.c))
     rng = np.random.default_rng(17)
     worst, gap_t, gap_flat = 0.0, 0.0, 0.0

@@ -21,11 +21,11 @@ import pytest
 
 from flexarm.cli import main
 from flexarm.errors import ConfigError
-from flexarm.progress import Progress, format_duration
 from flexarm.scenario import build, resolve
 from flexarm.sweep import Sample, Vary, parse_sample, parse_vary, plan_sweep, run_sweep
-from flexarm.sweep_exec import DIED, LocalPool
-from flexarm.sweep_store import Store
+from flexarm.sweep.execute import DIED, LocalPool
+from flexarm.sweep.progress import Progress, format_duration
+from flexarm.sweep.store import Store
 
 FSMC = """
 title = "fast sweep test: fuzzy SMC on the rigid arm"

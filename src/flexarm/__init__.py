@@ -1,6 +1,10 @@
 """flexarm: modelling, control and simulation of flexible-joint / flexible-link arms.
 
-The main pieces, each a separate object with a narrow interface:
+The package is layered (``docs/architecture.md``): :mod:`flexarm.arm` (what the arm is),
+:mod:`flexarm.control` (how it is controlled), :mod:`flexarm.sim` (the sampled-data loop),
+:mod:`flexarm.io` (files and figures), :mod:`flexarm.scenario`, :mod:`flexarm.sweep`, and
+the applications :mod:`flexarm.reproduce` and :mod:`flexarm.cli`.  The main pieces, each a
+separate object with a narrow interface, are re-exported here:
 
 * :class:`ArmParameters` (Table I by default) and :func:`clamped_mass_modes`;
 * :class:`ArmModel`, the full nonlinear n-mode plant (mass matrix, energy, outputs,
@@ -13,37 +17,49 @@ The main pieces, each a separate object with a narrow interface:
   :class:`Recorder`, :class:`Sensor`, :class:`Disturbance`.
 """
 
-from .controllers import (
-                          PAPER_FAST_GAIN,
-                          PD,
-                          SMC,
-                          Composite,
-                          ComputedTorque,
-                          FastFeedback,
-                          FuzzySMC,
-                          OpenLoop,
-                          fast_lqr,
-                          fuzzy_delta_rho,
+from ._version import __version__
+from .arm import (
+    NONLINEARITIES,
+    TABLE_I,
+    ArmModel,
+    ArmParameters,
+    ModeSet,
+    StateLayout,
+    clamped_mass_modes,
+    frequency_function,
+    pinned_modes,
 )
-from .design import FlexibleDesign, design_flexible
+from .control import (
+    PAPER_FAST_GAIN,
+    PD,
+    SMC,
+    Composite,
+    ComputedTorque,
+    FastFeedback,
+    FlexibleDesign,
+    FuzzySMC,
+    NoReference,
+    OpenLoop,
+    Quintic,
+    Sine,
+    SingularPerturbation,
+    TableReference,
+    controllable,
+    design_flexible,
+    fast_lqr,
+    fuzzy_delta_rho,
+)
 from .errors import ConfigError, DesignError, FlexarmError, SimulationDiverged
-from .model import NONLINEARITIES, ArmModel, StateLayout
-from .modes import ModeSet, clamped_mass_modes, frequency_function, pinned_modes
-from .parameters import TABLE_I, ArmParameters
-from .perturbation import SingularPerturbation, controllable
-from .references import NoReference, Quintic, Sine, TableReference
-from .simulation import (
-                          RK4,
-                          Disturbance,
-                          FlexiblePlant,
-                          Recorder,
-                          RigidPlant,
-                          Sensor,
-                          SimulationResult,
-                          simulate,
+from .sim import (
+    RK4,
+    Disturbance,
+    FlexiblePlant,
+    Recorder,
+    RigidPlant,
+    Sensor,
+    SimulationResult,
+    simulate,
 )
-
-__version__ = "0.1.0"
 
 __all__ = [
     "ArmParameters", "TABLE_I", "ModeSet", "clamped_mass_modes", "pinned_modes",
@@ -53,5 +69,5 @@ __all__ = [
     "PAPER_FAST_GAIN", "Sine", "Quintic", "TableReference", "NoReference", "FlexiblePlant",
     "RigidPlant", "Disturbance", "RK4", "Recorder", "Sensor", "SimulationResult", "simulate",
     "ConfigError", "DesignError", "FlexarmError", "SimulationDiverged", "FlexibleDesign",
-    "design_flexible",
+    "design_flexible", "__version__",
 ]

@@ -12,7 +12,7 @@ import hashlib
 import os
 from pathlib import Path
 
-KERNEL_SOURCES = ("_plant_kernel.py", "_control_kernel.py", "_loop_kernel.py", "_jit.py")
+KERNEL_SOURCES = ("arm/kernel.py", "control/kernel.py", "sim/kernel.py", "_jit.py")
 
 
 def kernel_source_hash() -> str:

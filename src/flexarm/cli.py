@@ -23,9 +23,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _arm_from(args):
-    from .parameters import ArmParameters
+    from .arm import ArmParameters
+    from .io.tomlfile import load_toml
     from .scenario import resolve
-    from .tomlio import load_toml
 
     if args.config:
         raw = load_toml(args.config)
@@ -43,8 +43,8 @@ def _arm_from(args):
 
 
 def cmd_modes(args) -> int:
-    from .model import ArmModel
-    from .modes import _check_n
+    from .arm import ArmModel
+    from .arm.modes import _check_n
 
     params, n, nl = _arm_from(args)
     _check_n(n)
@@ -57,14 +57,14 @@ def cmd_modes(args) -> int:
             "chain_free": {"omega_rad_s": free.tolist()},
             "chain_motor_locked": {"omega_rad_s": locked.tolist()}}
     if args.plot:
-        from .plotting import plot_modes
+        from .io.plotting import plot_modes
 
         plot_modes(modes, args.plot)
     speeds = _hub_speeds(args)
     if speeds:
         data["hub_speed"] = _campbell_data(params, n, speeds)
     if args.campbell:
-        from .plotting import plot_campbell
+        from .io.plotting import plot_campbell
 
         plot_campbell(_campbell_data(params, n, np.linspace(0.0, max(speeds or [30.0]), 61)),
                       args.campbell)
@@ -120,7 +120,7 @@ def _hub_speeds(args):
 
 def _campbell_data(params, n, speeds):
     """First chain frequencies against steady hub speed for every nonlinearity option."""
-    from .model import NONLINEARITIES, ArmModel
+    from .arm import NONLINEARITIES, ArmModel
 
     models = {}
     for nl in NONLINEARITIES:
@@ -130,11 +130,10 @@ def _campbell_data(params, n, speeds):
 
 
 def cmd_simulate(args) -> int:
-    from .metrics import run_metrics
-    from .runio import write_run
+    from .io.run import write_run
+    from .io.tomlfile import load_toml
     from .scenario import build, resolve
-    from .simulation import simulate
-    from .tomlio import load_toml
+    from .sim import run_metrics, simulate
 
     path = Path(args.scenario)
     settings = resolve(load_toml(path), path.parent)
@@ -179,7 +178,7 @@ def cmd_reproduce(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     p = _Parser(prog="flexarm", description="Flexible-joint / flexible-link manipulator "
                 "modelling, control and simulation.")

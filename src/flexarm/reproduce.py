@@ -11,16 +11,22 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import PAPER_FAST_GAIN, SMC, Composite, FastFeedback, FuzzySMC
-from .design import design_flexible
-from .metrics import run_metrics
-from .model import ArmModel
-from .perturbation import SingularPerturbation
-from .plotting import plot_compare, plot_modes, plot_run
-from .references import Quintic, Sine
-from .runio import write_json, write_text
-from .simulation import Disturbance, FlexiblePlant, RigidPlant, simulate
-from .tomlio import dumps_toml
+from .arm import ArmModel
+from .control import (
+    PAPER_FAST_GAIN,
+    SMC,
+    Composite,
+    FastFeedback,
+    FuzzySMC,
+    Quintic,
+    Sine,
+    SingularPerturbation,
+    design_flexible,
+)
+from .io.files import write_json, write_text
+from .io.plotting import plot_compare, plot_modes, plot_run
+from .io.tomlfile import dumps_toml
+from .sim import Disturbance, FlexiblePlant, RigidPlant, run_metrics, simulate
 
 __all__ = ["reproduce", "PAPER"]
 
@@ -177,7 +183,8 @@ def _flexible_section(out, dur, lines, metrics, settings):
               "so the premise slow << fast fails. The continuous LQR gain also acts on the gear "
               f"mode ({free[-1]:.0f} rad/s), above the Nyquist frequency of the 1 ms controller "
               f"({np.pi / PAPER['sample_time']:.0f} rad/s): the sampled loop is unstable whatever "
-              "the slow gains (`flexarm.analysis.sampled_closed_loop`). The model option does not "
+              "the slow gains (`flexarm.control.analysis.sampled_closed_loop`). The model "
+              "option does not "
               "change this conclusion.", ""]
     if (out / "flexible_paper_design.png").exists():
         lines += ["![paper design](flexible_paper_design.png)", ""]
@@ -199,7 +206,7 @@ def _retuned_why(d):
         "* fast gain designed in discrete time (`FastFeedback.dlqr`, ZOH at 1 ms) with the "
         "paper's Q; R is the first decade up from the paper's 100 for which the linearised "
         "sampled composite loop (plant, fuzzy law with its memory and filter, fast gain; "
-        f"`flexarm.analysis.sampled_closed_loop`) is stable (spectral radii: {radii}), so "
+        f"`flexarm.control.analysis.sampled_closed_loop`) is stable (spectral radii: {radii}), so "
         f"R = {_fmt(d.R, 'g')};",
         "* fuzzy output gain k_u covers |E| + xi = 22 (rule R2), rho = 2 with the pure sgn, "
         "as the paper;",

@@ -14,22 +14,24 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import PD, SMC, Composite, ComputedTorque, FastFeedback, FuzzySMC, OpenLoop
-from .errors import ConfigError
-from .model import NONLINEARITIES, ArmModel
-from .modes import MAX_MODES
-from .parameters import ArmParameters
-from .references import NoReference, Quintic, Sine, TableReference, read_csv_columns
-from .simulation import (
-    DISTURBANCE_ENTRIES,
-    RK4,
-    Disturbance,
-    FlexiblePlant,
-    Recorder,
-    RigidPlant,
-    Sensor,
+from .arm import MAX_MODES, NONLINEARITIES, ArmModel, ArmParameters
+from .control import (
+    PD,
+    SMC,
+    Composite,
+    ComputedTorque,
+    FastFeedback,
+    FuzzySMC,
+    NoReference,
+    OpenLoop,
+    Quintic,
+    Sine,
+    TableReference,
 )
-from .tomlio import load_toml
+from .control.references import read_csv_columns
+from .errors import ConfigError
+from .io.tomlfile import load_toml
+from .sim import DISTURBANCE_ENTRIES, RK4, Disturbance, FlexiblePlant, Recorder, RigidPlant, Sensor
 
 __all__ = ["Scenario", "load_scenario", "resolve", "build"]
 

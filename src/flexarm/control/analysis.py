@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from . import _control_kernel as ck
-from .model import ArmModel
+from ..arm import ArmModel
+from . import kernel as ck
 
 __all__ = ["controller_gain", "controller_linearization", "sampled_closed_loop",
            "pole_summary", "zoh_plant"]
@@ -57,7 +57,7 @@ def _rest_memory(controller):
 def controller_linearization(controller, model: ArmModel, step: float = 1e-9):
     """(F_x, F_m, G_x, G_m) of the controller linearised at rest, see the module docstring.
 
-    The memory entries are ``_control_kernel.CS_MEMORY``; for controllers that are not
+    The memory entries are ``flexarm.control.kernel.CS_MEMORY``; for controllers that are not
     built-in laws the memory is empty and F_x comes from ``step(0, x)``.
     """
     ns = model.layout.size

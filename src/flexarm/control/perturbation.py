@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .errors import DesignError
-from .model import ArmModel
+from ..arm import ArmModel
+from ..errors import DesignError
 
 __all__ = ["SingularPerturbation", "FAST_FORMS", "controllable"]
 

@@ -15,7 +15,7 @@ stated rules; nothing is fitted to a simulated result:
 * **the fast gain is designed for the sampled loop**: a discrete LQR on the ZOH fast
   subsystem (``FastFeedback.dlqr``) with the paper's Q; R is the first decade up from
   the paper's 100 for which the linearised sampled composite loop (plant, fuzzy law with
-  its memory and filter, fast gain: :func:`flexarm.analysis.sampled_closed_loop`) is
+  its memory and filter, fast gain: :func:`flexarm.control.analysis.sampled_closed_loop`) is
   stable;
 * **the actuator**: torque limit 1.91 N m, the peak torque of the rig's motor;
 * the fuzzy output gain still covers :math:`|E| + \xi` (``FuzzySMC.design_gains``).
@@ -27,10 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..arm import ArmModel
+from ..errors import ConfigError
 from .analysis import sampled_closed_loop
-from .controllers import Composite, FastFeedback, FuzzySMC
-from .errors import ConfigError
-from .model import ArmModel
+from .composite import Composite
+from .fast import FastFeedback
+from .laws import FuzzySMC
 
 __all__ = ["FlexibleDesign", "design_flexible", "PAPER_Q", "RIG_TORQUE_LIMIT"]
 

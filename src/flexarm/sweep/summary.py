@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runio import atomic_path, write_text
+from ..io.files import atomic_path, write_text
 
 __all__ = ["METRICS", "metric_value", "write_summary", "case_scenario"]
 
@@ -67,9 +67,9 @@ def _drop_none(d):
 
 def case_scenario(plan, params: dict, index: int) -> str:
     """The ready-to-run scenario TOML of one point (raises if it cannot be resolved)."""
-    from .runio import _jsonable
-    from .scenario import build, resolve
-    from .tomlio import dumps_toml
+    from ..io.files import jsonable
+    from ..io.tomlfile import dumps_toml
+    from ..scenario import build, resolve
 
     settings = resolve(plan.point_raw(params), plan.base_dir)
     build(settings)  # fills in the designed gains, so the file needs no design step
@@ -80,7 +80,7 @@ def case_scenario(plan, params: dict, index: int) -> str:
                                "model, [controller.model].")
     head = (f"# Sweep point {index} of {plan.scenario_path.name}: {_params_text(params)}\n"
             "# every setting resolved; run it with: flexarm simulate THIS_FILE --out DIR\n")
-    return head + dumps_toml(_jsonable(_drop_none(settings))) + "\n"
+    return head + dumps_toml(jsonable(_drop_none(settings))) + "\n"
 
 
 def _write_csv(path: Path, plan, rows) -> None:
@@ -107,7 +107,7 @@ def _grid(n: int):
 
 
 def _scatter(path: Path, key: str, rows, present) -> None:
-    from .plotting import save
+    from ..io.plotting import save
 
     fig, axes = _grid(len(present))
     ok = [r for r in rows if r.status == "ok"]
@@ -139,7 +139,7 @@ def _scatter(path: Path, key: str, rows, present) -> None:
 
 
 def _histograms(path: Path, rows, present) -> None:
-    from .plotting import save
+    from ..io.plotting import save
 
     fig, axes = _grid(len(present))
     for ax, (name, label) in zip(axes, present, strict=True):
@@ -190,7 +190,7 @@ def write_summary(plan, rows, out_dir) -> Path:
     Parameters
     ----------
     plan : flexarm.sweep.SweepPlan
-    rows : list of flexarm.sweep_store.Row
+    rows : list of flexarm.sweep.store.Row
     out_dir : path
 
     Returns

@@ -8,14 +8,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .simulation import SimulationResult  # noqa: E402
+from ..sim import SimulationResult  # noqa: E402
+from .files import atomic_path  # noqa: E402
 
 __all__ = ["plot_run", "plot_modes", "plot_compare", "plot_campbell", "save"]
 
 
 def save(fig, path) -> None:
-    from .runio import atomic_path
-
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format=str(path).rsplit(".", 1)[-1])
     plt.close(fig)

@@ -34,7 +34,7 @@ from functools import cache, cached_property, lru_cache
 import numpy as np
 from scipy.optimize import brentq
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .parameters import ArmParameters
 
 __all__ = ["ModeSet", "clamped_mass_modes", "pinned_modes", "frequency_function",

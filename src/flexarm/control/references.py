@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._loop_kernel import REF_NONE, REF_QUINTIC, REF_SINE, REF_TABLE, reference_value
-from .errors import ConfigError
+from ..errors import ConfigError
+from .kernel import REF_NONE, REF_QUINTIC, REF_SINE, REF_TABLE, reference_value
 
 __all__ = ["Reference", "Sine", "Quintic", "TableReference", "NoReference"]
 

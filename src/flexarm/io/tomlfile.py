@@ -6,7 +6,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 __all__ = ["load_toml", "dumps_toml"]
 

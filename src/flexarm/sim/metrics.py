@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .simulation import SimulationResult
+from .result import SimulationResult
 
 __all__ = ["tracking_metrics", "rest_to_rest_metrics", "run_metrics"]
 

@@ -1,4 +1,5 @@
-"""Compiled controller laws, shared by the controller objects and the closed loop.
+"""Compiled controller laws and reference evaluation, shared by the controller objects
+and the closed loop.
 
 Every built-in controller is the composite ``tau = sat(tau_slow + tau_fast)``: a slow law
 (one of the codes below) plus an optional fast state feedback on the deviations of the
@@ -15,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
+from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
+
+REF_NONE, REF_SINE, REF_QUINTIC, REF_TABLE = range(4)
 
 # slow-law codes
 SLOW_NONE, SLOW_OPENLOOP, SLOW_SMC, SLOW_FSMC, SLOW_PD, SLOW_CT = range(6)
@@ -28,7 +31,7 @@ CP_SIZE = 26
 CS_SPREV, CS_HASPREV, CS_RHOHAT, CS_TAU, CS_TAUSLOW, CS_S, CS_DS, CS_DRHO, CS_DSF = range(9)
 CS_SIZE = 9
 # the controller's dynamic memory (read back at the next sample); the other CS_ entries are
-# flags or records of the last step.  Used by flexarm.analysis to linearise a law.
+# flags or records of the last step.  Used by flexarm.control.analysis to linearise a law.
 CS_MEMORY = np.array([CS_SPREV, CS_RHOHAT, CS_DSF], dtype=np.int64)
 
 DEFUZZ_WAVG, DEFUZZ_CENTROID = 0, 1
@@ -162,6 +165,53 @@ def last_knot_at_or_before(tab, t):
         else:
             hi = mid
     return lo - 1
+
+
+@njit(cache=True)
+def reference_value(t, rp, rtab, out):
+    """Joint-angle reference and its first two derivatives at t.
+
+    rp = [kind, a, b, c, d]: sine a sin(2 pi b t + c) + d; quintic from a to b starting
+    at c lasting d; table: linear interpolation of rtab columns (t, r, dr, ddr).
+    """
+    kind = int(rp[0])
+    if kind == REF_SINE:
+        w = 2.0 * np.pi * rp[2]
+        out[0] = rp[1] * np.sin(w * t + rp[3]) + rp[4]
+        out[1] = rp[1] * w * np.cos(w * t + rp[3])
+        out[2] = -rp[1] * w * w * np.sin(w * t + rp[3])
+    elif kind == REF_QUINTIC:
+        T = rp[4]
+        tau = (t - rp[3]) / T
+        if tau <= 0.0:
+            tau = 0.0
+        elif tau >= 1.0:
+            tau = 1.0
+        d = rp[2] - rp[1]
+        out[0] = rp[1] + d * (10.0 * tau**3 - 15.0 * tau**4 + 6.0 * tau**5)
+        if tau <= 0.0 or tau >= 1.0:
+            out[1] = 0.0
+            out[2] = 0.0
+        else:
+            out[1] = d / T * (30.0 * tau**2 - 60.0 * tau**3 + 30.0 * tau**4)
+            out[2] = d / T**2 * (60.0 * tau - 180.0 * tau**2 + 120.0 * tau**3)
+    elif kind == REF_TABLE:
+        m = rtab.shape[0]
+        if t <= rtab[0, 0]:
+            k = 0
+            f = 0.0
+        elif t >= rtab[m - 1, 0]:
+            k = m - 2
+            f = 1.0
+        else:
+            k = last_knot_at_or_before(rtab, t)
+            f = (t - rtab[k, 0]) / (rtab[k + 1, 0] - rtab[k, 0])
+        for c in range(3):
+            out[c] = (1.0 - f) * rtab[k, c + 1] + f * rtab[k + 1, c + 1]
+    else:
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
 
 
 @njit(cache=True, inline="always")

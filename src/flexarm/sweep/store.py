@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 __all__ = ["Store", "Row", "FolderLock", "STORE_NAME", "LOCK_NAME", "STATUSES"]
 

@@ -1,9 +1,9 @@
 """Compiled right-hand sides of the plants and the fixed-step integrator between samples.
 
-These mirror :meth:`flexarm.model.ArmModel.accelerations` (the readable reference) and
+These mirror :meth:`flexarm.arm.ArmModel.accelerations` (the readable reference) and
 are tested against it.  The plant arrays are
 ``(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm)``, see
-:meth:`flexarm.simulation.FlexiblePlant.arrays`:
+:meth:`flexarm.sim.plant.FlexiblePlant.arrays`:
 
 * ``sp`` packs the scalar parameters (indices ``SP_*`` below);
 * ``h``, ``w2``, ``mc``, ``C``: hub-mode coupling, Omega^2, 2 zeta Omega, and the matrix C of
@@ -11,9 +11,9 @@ are tested against it.  The plant arrays are
 * ``pm`` (P,), ``pphi`` (P, n), ``pD`` (P, n, n): the mass points of the ``"stiffened"``
   (foreshortening) model, see :func:`foreshortening_link`; empty for the other models;
 * ``pb`` (Q, 2n+1), ``pS`` (r, n, n): the quartic curvature energy V_4 of the
-  ``"stiffened"`` model (``ArmModel.kernel_bending``), either as bending points, rows
+  ``"stiffened"`` model (``Link.kernel_bending``), either as bending points, rows
   ``[EI w_k, phi''(x_k), phi'(x_k)]``, or compressed, V_4 = 1/2 sum_j (q^T S_j q)^2 (see
-  ``flexarm.model.compressed_bending``); one of the two is empty, both are for the other
+  ``flexarm.arm.quadrature.compressed_bending``); one of the two is empty, both are for the other
   models (their V is 1/2 q^T Omega^2 q);
 * ``wk``: scratch space of the ``"stiffened"`` link solve ((n+1)^2 + 2n + 1 values), so
   that the RHS allocates nothing.  It is written by every call: one array tuple per loop;
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
+from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
 
 # indices into the scalar parameter array ``sp``
 SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH, SP_EXACT = range(10)
@@ -75,7 +75,7 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm
     """Link accelerations (ddtheta_J, ddq) of the ``"stiffened"`` model into out[nd+1:].
 
     With w = D q, sigma = q.w, nu = dq.w, e = dq^T D dq, b = phi.q, db = phi.dq at each
-    point, the model's M(q) ddg + sum m J^T A_v = Q (module docstring of flexarm.model)
+    point, the model's M(q) ddg + sum m J^T A_v = Q (module docstring of flexarm.arm.link)
     splits into the modal constants plus sums over the points of products of phi and D:
 
         M11 = I0 + q^T C q + 1/4 sum m sigma^2
@@ -90,7 +90,7 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm
     V_4 = 1/2 int EI u''^2 u'^2, over the bending points ``pb`` with kappa = phi''.q and
     s = phi'.q, O(Q n), or over its compressed form ``pS``, O(r n^2)).  Only sums of
     m phi ox D and m D ox D appear, so the mass points may be any set that reproduces those
-    two (the compressed set of flexarm.model.compressed_points).
+    two (the compressed set of flexarm.arm.quadrature.compressed_points).
     The SPD (n+1) block is solved by Cholesky.  O(P n^2) per call (plus V_4), nothing
     allocated.
     """

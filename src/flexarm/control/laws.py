@@ -14,28 +14,22 @@ Slow laws act on the joint angle, with :math:`e = \theta_J - \theta^*`,
 * :class:`FuzzySMC`: the switching term from the paper's 9-rule fuzzy table;
 * :class:`PD` and :class:`ComputedTorque` baselines; :class:`OpenLoop`.
 
-:class:`FastFeedback` adds :math:`\tau_f = -K_f x_f` on the fast states, and
-:class:`Composite` is :math:`\tau = \bar\tau + \tau_f` (paper section IV).
+:class:`flexarm.control.fast.FastFeedback` adds :math:`\tau_f = -K_f x_f` on the fast
+states, and :class:`flexarm.control.composite.Composite` is
+:math:`\tau = \bar\tau + \tau_f` (paper section IV).
 """
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
-from . import _control_kernel as ck
-from ._loop_kernel import reference_value
-from .errors import ConfigError, DesignError
-from .model import ArmModel
-from .perturbation import SingularPerturbation
+from ..arm import ArmModel
+from ..errors import ConfigError
+from . import kernel as ck
 from .references import NoReference, Reference
 
 __all__ = ["Controller", "OpenLoop", "SMC", "FuzzySMC", "PD", "ComputedTorque",
-           "FastFeedback", "Composite", "fast_lqr", "PAPER_FAST_GAIN", "fuzzy_delta_rho"]
-
-PAPER_FAST_GAIN = (-0.7089, -0.418, 6.3735, 0.3369)
-"""The paper's K_opt for Q = diag(100, 10, 10, 10), R = 100 (one mode, scaled states)."""
+           "fuzzy_delta_rho"]
 
 DEFUZZIFICATIONS = {"weighted_average": ck.DEFUZZ_WAVG, "centroid": ck.DEFUZZ_CENTROID}
 INTERPRETATIONS = {"additive": ck.INTERP_ADDITIVE, "adaptive": ck.INTERP_ADAPTIVE}
@@ -65,7 +59,7 @@ class Controller:
 
 
 class _Compiled(Controller):
-    """A built-in law: parameters in a flat array, memory in another (see _control_kernel)."""
+    """A built-in law: parameters in a flat array, memory in another (control.kernel)."""
 
     def __init__(self, model: ArmModel, reference: Reference | None, sample_time: float,
                  torque_limit: float | None):
@@ -105,7 +99,7 @@ class _Compiled(Controller):
             self._ref_buf = np.empty(3)
         rp, rtab = self._ref_kernel
         buf = self._ref_buf
-        reference_value(float(t), rp, rtab, buf)
+        ck.reference_value(float(t), rp, rtab, buf)
         return ck.control_step(float(t), np.asarray(y, dtype=float), buf[0], buf[1], buf[2],
                                self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid,
                                ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
@@ -322,146 +316,3 @@ class ComputedTorque(_Compiled):
         cp = self._cp
         return {"type": "computed_torque", "kp": cp[ck.CP_KP], "kd": cp[ck.CP_KD],
                 "sample_time": self.sample_time}
-
-
-def fast_lqr(A, B, Q, R):
-    """``K, S, E = fast_lqr(A, B, Q, R)``: continuous LQR through python-control.
-
-    Minimises the integral of x'Qx + u'Ru for dx/dt = Ax + Bu; u = -Kx.
-    """
-    import control
-
-    K, S, E = control.lqr(np.asarray(A, float), np.asarray(B, float), np.asarray(Q, float),
-                          np.atleast_2d(np.asarray(R, float)))
-    return np.asarray(K), np.asarray(S), np.asarray(E)
-
-
-def _fast_R(R) -> float:
-    r = float(np.asarray(R, float).ravel()[0])
-    if not (np.isfinite(r) and r > 0):
-        raise ConfigError(f"controller.fast.R = {R} is out of range: must be > 0")
-    return r
-
-
-def _expand_weights(Q, n):
-    q = np.asarray(Q, float).ravel()
-    if q.size == 4:  # per-kind weights of the paper: (q, dq, delta, ddelta), for any n
-        q = np.concatenate([np.full(n, q[0]), np.full(n, q[1]), q[2:]])
-    if q.size != 2 * n + 2:
-        raise ConfigError(f"controller.fast.Q has {q.size} values: give 4 (paper form) or "
-                          f"2n+2 = {2 * n + 2}")
-    if np.any(q < 0) or not np.all(np.isfinite(q)):
-        raise ConfigError("controller.fast.Q must hold finite values >= 0")
-    return np.diag(q)
-
-
-@functools.lru_cache(maxsize=64)
-def _dlqr_scaled_gain(params, n_modes, nonlinearity, sample_time, q_diag, R, form):
-    """The discrete fast LQR gain on the scaled states (a tuple, for the cache)."""
-    import control
-
-    sp = SingularPerturbation(ArmModel(params, n_modes, nonlinearity))
-    sp.check_controllable(form)
-    A, B = sp.fast_subsystem(form, "physical")
-    S = sp.scaling()
-    Qp = S[:, None] * np.diag(q_diag) * S[None, :]
-    sysd = control.c2d(control.ss(A, B, np.eye(A.shape[0]), 0), sample_time, "zoh")
-    Kp, _, _ = control.dlqr(sysd.A, sysd.B, Qp, np.atleast_2d(R))
-    return tuple(np.asarray(Kp).ravel() / S)
-
-
-class FastFeedback:
-    """Fast state feedback tau_f = -K_f x_f on the scaled fast states (paper eq. 26, IV.B).
-
-    Build it with :meth:`lqr` (gain computed from the fast subsystem) or :meth:`from_gain`
-    (a given gain, e.g. the paper's ``PAPER_FAST_GAIN``).  ``gain_scaled`` acts on
-    (k_c(q-q_bar), eps k_c dq, k_c(delta-delta_bar), eps k_c ddelta); ``gain_physical`` on
-    the physical deviations.
-    """
-
-    def __init__(self, model: ArmModel, gain_scaled, source: str = "given"):
-        self.model = model
-        self.sp = SingularPerturbation(model)
-        n = model.n_modes
-        k = np.asarray(gain_scaled, float).ravel()
-        if k.size == 4 and n > 1:  # a one-mode gain: leave the higher modes unfed
-            k = np.concatenate([[k[0]], np.zeros(n - 1), [k[1]], np.zeros(n - 1), k[2:]])
-        if k.size != 2 * n + 2 or not np.all(np.isfinite(k)):
-            raise ConfigError(f"controller.fast.gain must have 4 or 2n+2 = {2 * n + 2} "
-                              "finite values")
-        self.gain_scaled = k
-        self.gain_physical = self.sp.physical_gain(k)
-        self.source = source
-
-    @classmethod
-    def lqr(cls, model, Q=(100.0, 10.0, 10.0, 10.0), R=100.0, form="corrected"):
-        sp = SingularPerturbation(model)
-        sp.check_controllable(form)
-        A, B = sp.fast_subsystem(form, "scaled")
-        R = _fast_R(R)
-        K, _, _ = fast_lqr(A, B, _expand_weights(Q, model.n_modes), R)
-        return cls(model, K, source=f"lqr ({form} fast subsystem)")
-
-    @classmethod
-    def dlqr(cls, model, sample_time, Q=(100.0, 10.0, 10.0, 10.0), R=100.0, form="corrected"):
-        """Discrete-time LQR on the zero-order-hold equivalent of the fast subsystem.
-
-        The same weights as :meth:`lqr` (on the scaled states), but designed for the
-        controller's sample time: at Ts = 1 ms the gear mode (about 5,200 rad/s) lies
-        above the Nyquist frequency (3,142 rad/s), so a continuous-time gain applied by
-        a sampled controller can destabilise the loop.
-        """
-        Qs = _expand_weights(Q, model.n_modes)
-        R = _fast_R(R)
-        # a sweep keeps the controller's nominal model at every point: design it once
-        K = _dlqr_scaled_gain(model.params, model.n_modes, model.nonlinearity,
-                              float(sample_time), tuple(np.diag(Qs)), R, form)
-        return cls(model, np.array(K),
-                   source=f"discrete lqr ({form} fast subsystem, Ts = {sample_time:g} s)")
-
-    @classmethod
-    def from_gain(cls, model, gain="paper"):
-        if isinstance(gain, str):
-            if gain != "paper":
-                raise ConfigError(f"controller.fast.gain = {gain!r}: the only preset is 'paper'")
-            return cls(model, PAPER_FAST_GAIN, source="paper K_opt")
-        return cls(model, gain)
-
-    def closed_loop_eigenvalues(self, form="corrected", coordinates="scaled"):
-        A, B = self.sp.fast_subsystem(form, coordinates)
-        k = self.gain_scaled if coordinates == "scaled" else self.gain_physical
-        return np.linalg.eigvals(A - B @ k[None, :])
-
-    def settings(self):
-        return {"source": self.source, "gain_scaled": self.gain_scaled.tolist()}
-
-
-class Composite(_Compiled):
-    """tau = tau_bar(slow law) + tau_f(fast feedback), then the optional torque limit."""
-
-    def __init__(self, slow: _Compiled, fast: FastFeedback | None, torque_limit=None):
-        if not isinstance(slow, _Compiled) or isinstance(slow, Composite):
-            raise DesignError("Composite needs a built-in slow law (SMC, FuzzySMC, PD, ...)")
-        limit = slow.torque_limit if torque_limit is None else torque_limit
-        super().__init__(slow.model, slow.reference, slow.sample_time, limit)
-        self.slow = slow
-        self.fast = fast
-        self._cp = slow._cp.copy()
-        self._cp[ck.CP_TAUMAX] = 0.0 if self.torque_limit is None else self.torque_limit
-        self._ctab = slow._ctab
-        self._grid = slow._grid
-        if fast is not None:
-            if fast.model.n_modes != slow.model.n_modes:
-                raise DesignError("the fast feedback and the slow law use models with "
-                                  "different n_modes")
-            self._cp[ck.CP_FAST] = 1.0
-            self._kf = fast.gain_physical.copy()
-            self._aq = fast.sp.quasi_steady_coefficients.copy()
-        self.reset()
-
-    def settings(self):
-        d = {"type": "composite", "slow": self.slow.settings(),
-             "torque_limit": self.torque_limit}
-        if self.fast is not None:
-            d["fast"] = self.fast.settings()
-        return d

@@ -25,7 +25,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-from .errors import FlexarmError
+from ..errors import FlexarmError
 
 __all__ = ["InProcess", "LocalPool", "DaskCluster", "default_workers"]
 
@@ -207,7 +207,7 @@ class DaskCluster:
 
     def check(self, timeout: float = 60.0) -> None:
         """Wait for a worker and check that it can import flexarm."""
-        from . import __version__
+        from .._version import __version__
 
         try:
             self.client.wait_for_workers(1, timeout=timeout)
@@ -274,6 +274,6 @@ class DaskCluster:
 
 
 def _flexarm_version() -> str:
-    from . import __version__
+    from .._version import __version__
 
     return __version__

@@ -5,60 +5,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import _jit  # noqa: F401  (sets the cache folder before any @njit)
-from ._control_kernel import control_step, last_knot_at_or_before
-from ._plant_kernel import SP_EXACT, SP_RIGID, rk4_quadratic, rk4_rigid, rk4_stiffened
-
-REF_NONE, REF_SINE, REF_QUINTIC, REF_TABLE = range(4)
+from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
+from ..arm.kernel import SP_EXACT, SP_RIGID, rk4_quadratic, rk4_rigid, rk4_stiffened
+from ..control.kernel import control_step, reference_value
 
 STATUS_OK, STATUS_DIVERGED = 0, -1
-
-
-@njit(cache=True)
-def reference_value(t, rp, rtab, out):
-    """Joint-angle reference and its first two derivatives at t.
-
-    rp = [kind, a, b, c, d]: sine a sin(2 pi b t + c) + d; quintic from a to b starting
-    at c lasting d; table: linear interpolation of rtab columns (t, r, dr, ddr).
-    """
-    kind = int(rp[0])
-    if kind == REF_SINE:
-        w = 2.0 * np.pi * rp[2]
-        out[0] = rp[1] * np.sin(w * t + rp[3]) + rp[4]
-        out[1] = rp[1] * w * np.cos(w * t + rp[3])
-        out[2] = -rp[1] * w * w * np.sin(w * t + rp[3])
-    elif kind == REF_QUINTIC:
-        T = rp[4]
-        tau = (t - rp[3]) / T
-        if tau <= 0.0:
-            tau = 0.0
-        elif tau >= 1.0:
-            tau = 1.0
-        d = rp[2] - rp[1]
-        out[0] = rp[1] + d * (10.0 * tau**3 - 15.0 * tau**4 + 6.0 * tau**5)
-        if tau <= 0.0 or tau >= 1.0:
-            out[1] = 0.0
-            out[2] = 0.0
-        else:
-            out[1] = d / T * (30.0 * tau**2 - 60.0 * tau**3 + 30.0 * tau**4)
-            out[2] = d / T**2 * (60.0 * tau - 180.0 * tau**2 + 120.0 * tau**3)
-    elif kind == REF_TABLE:
-        m = rtab.shape[0]
-        if t <= rtab[0, 0]:
-            k = 0
-            f = 0.0
-        elif t >= rtab[m - 1, 0]:
-            k = m - 2
-            f = 1.0
-        else:
-            k = last_knot_at_or_before(rtab, t)
-            f = (t - rtab[k, 0]) / (rtab[k + 1, 0] - rtab[k, 0])
-        for c in range(3):
-            out[c] = (1.0 - f) * rtab[k, c + 1] + f * rtab[k + 1, c + 1]
-    else:
-        out[0] = 0.0
-        out[1] = 0.0
-        out[2] = 0.0
 
 
 @njit(cache=True, inline="always")

@@ -1,0 +1,327 @@
+r"""The link (hub + beam + payload) as a mechanical model: its kinetic and bending energy.
+
+The arm's link coordinates are :math:`g = (\theta_J, q)`; a link model gives the link
+block :math:`M(q)` of the mass matrix, its velocity (Coriolis and centrifugal) forces, the
+bending energy :math:`V_b(q)` and its gradient, and solves :math:`M(q)\ddot g = f` for the
+accelerations.  Each ``[model] nonlinearity`` option is one link model;
+:class:`flexarm.arm.model.ArmModel` adds the motor and the harmonic drive to it.
+
+The link mass matrix :math:`M(q)` and the bending energy :math:`V_b` depend on the
+``nonlinearity`` option (``docs/stiffening.md`` has the derivations):
+
+* ``"stiffened"`` (the default): the geometrically consistent foreshortening model.  A
+  point at :math:`x` sits at :math:`p = (a, b) = (x + s(x), u(x))` in the hub frame, with
+  :math:`u = \phi(x)^Tq` and the axial foreshortening of the inextensible beam
+  :math:`s(x) = -\tfrac12 q^T D(x) q`, :math:`D(x) = \int_0^x\phi'\phi'^T d\xi`.  The
+  kinetic energy of hub, beam, payload (mass :math:`m_p` at :math:`p(L)`, rotary inertia
+  :math:`J_p` turning with :math:`\theta_J + u'(L)`) is kept exactly:
+
+  .. math::
+
+      M(q) = J_J e_1e_1^T + \sum_k m_k J_k^TJ_k + J_p jj^T, \quad
+      J_k = \begin{pmatrix} -b_k & -(D_kq)^T \\ a_k & \phi_k^T \end{pmatrix}, \quad
+      j = (1, \phi'(L)),
+
+  summed over Gauss-Legendre points of the beam (masses :math:`\rho A w_k`) and the tip
+  (mass :math:`m_p`).  :math:`M(q)` is positive definite for every :math:`q`.  The
+  bending energy is that of the exact curvature of the inextensible beam,
+  :math:`\kappa = u''/\sqrt{1 - u'^2}` (:math:`x` is arc length, :math:`u' = \sin\alpha`),
+  to the same fourth order in the deflection as the foreshortening kinematics:
+
+  .. math::
+
+      V_b = \tfrac12\int_0^L EI\,u''^2 (1 + u'^2)\,dx
+          = \tfrac12 q^T\Omega^2 q + \tfrac12\sum_k c_k\,\kappa_k^2 s_k^2, \qquad
+      \frac{\partial V_4}{\partial q}
+          = \sum_k c_k\,(\kappa_k s_k^2\,\phi''_k + \kappa_k^2 s_k\,\phi'_k),
+
+  with :math:`\kappa_k = \phi''(x_k)^Tq`, :math:`s_k = \phi'(x_k)^Tq` and
+  :math:`c_k = EI\,w_k` at the Gauss-Legendre points of the beam
+  (:func:`bending_points`); :math:`\int EI\phi''\phi''^T = \Omega^2` for these modes
+  (the tip conditions are natural).  :math:`V_4` is quartic: the linearisation about
+  :math:`q = 0` (also about a steady spin) is unchanged.  The undamped plant conserves
+  :math:`T + V` exactly (geometric stiffening, Kane, Ryan & Banerjee 1987; curvature
+  nonlinearity, Crespo da Silva & Glynn 1978);
+* ``"stiffened_second_order"``: the same kinetic energy truncated to second order in
+  :math:`(q, \dot q)`, :math:`M = [[I_0 + q^TCq, h^T], [h, I]]` with :math:`C = M_u - G`,
+  :math:`G_{ij} = \int(\rho A (L^2 - x^2)/2 + m_p L)\phi_i'\phi_j' dx`.  Valid only while
+  :math:`q^T(G - M_u)q` stays well below the hub's residual inertia :math:`I_0 - h^Th`
+  (2.8e-4 kg m^2, about 7 cm of tip deflection along mode 1 but only a few mm along
+  mode 2, for Table I with two modes): beyond that :math:`M` is indefinite;
+* ``"paper"``: :math:`C = M_u = \int\rho A\phi\phi^T dx + m_p\phi(L)\phi(L)^T`, the
+  classical model of eq. 6 (centrifugal softening only);
+* ``"linear"``: :math:`C = 0`, the small-motion model.
+
+The three quadratic models keep the small-slope bending energy
+:math:`V_b = \tfrac12 q^T\Omega^2 q` (:math:`V_4 = 0`), and their Lagrange's equations are
+
+.. math::
+
+    J_M\ddot\theta_M = \tau_M - \frac{K\delta + c_J\dot\delta}{N} - c_M\dot\theta_M
+
+    (I_0 + q^TCq)\ddot\theta_J + h^T\ddot q + 2\dot\theta_J\, q^TC\dot q
+        = K\delta + c_J\dot\delta + \tau_J
+
+    h\ddot\theta_J + \ddot q - \dot\theta_J^2 C q + 2Z\Omega\dot q + \Omega^2 q = 0 ,
+
+and their link block ``[[m11, h^T], [h, I]]`` is solved in O(n) through its Schur
+complement ``m11 - h^T h``.  For ``"stiffened"`` (d'Alembert, identical to Lagrange)
+
+.. math::
+
+    M(q)\ddot g + \sum_k m_k J_k^T A_{v,k}
+        = \begin{pmatrix} K\delta + c_J\dot\delta + \tau_J \\
+                          -\Omega^2 q - \partial V_4/\partial q - 2Z\Omega\dot q
+          \end{pmatrix},
+
+    A_v = (-\dot q^TD\dot q - 2\dot\theta_J\dot b - \dot\theta_J^2 a,\;
+           2\dot\theta_J\dot a - \dot\theta_J^2 b),
+    \quad \dot a = -(Dq)^T\dot q,\ \dot b = \phi^T\dot q,
+
+the inertial acceleration of each point in the rotating basis being
+:math:`J\ddot g + A_v`; the motor equation is the same.  To second order in
+:math:`(q, \dot q)` these equations are those of ``"stiffened_second_order"``, and their
+linearisation about a steady spin is the same.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+
+from ..errors import ConfigError
+from .modes import ModeSet
+from .parameters import ArmParameters
+from .quadrature import (
+    BendingPoints,
+    MassPoints,
+    bending_points,
+    compressed_bending,
+    compressed_points,
+    foreshortening_points,
+)
+
+__all__ = ["NONLINEARITIES", "Link", "QuadraticLink", "ForeshortenedLink", "make_link"]
+
+#: the plant models (kinetic and bending energy), the default first
+NONLINEARITIES = ("stiffened", "stiffened_second_order", "paper", "linear")
+
+
+class Link:
+    """What every link model shares: the modal constants of the clamped-mass modes.
+
+    ``I0`` (rigid hub + beam + payload inertia), ``h`` (hub-mode coupling), ``omega``,
+    ``omega2``, the modal damping ``modal_c = 2 zeta omega``, and ``C``, the coefficient of
+    ``1/2 q^T C q dtheta_J^2`` in the kinetic energy (of its second-order expansion for
+    ``"stiffened"``: M_u - G, which fixes the linearisation about a steady spin).
+    """
+
+    #: True when the kinetic energy is not quadratic in q (the compiled "exact" kernel)
+    foreshortened = False
+
+    def __init__(self, modes: ModeSet, params: ArmParameters, C: np.ndarray):
+        self.modes = modes
+        self.params = params
+        self.zeta = np.array(params.damping_ratios(modes.n))
+        self.I0 = params.hub_inertia_rigid
+        self.h = modes.coupling.copy()
+        self.omega = modes.omega.copy()
+        self.omega2 = self.omega**2
+        self.C = C
+        self.modal_c = 2.0 * self.zeta * self.omega
+
+    @property
+    def n(self) -> int:
+        return self.modes.n
+
+    @cached_property
+    def points(self) -> MassPoints:
+        """The beam's mass points (Gauss points + tip) of the foreshortening model."""
+        return foreshortening_points(self.modes)
+
+    @cached_property
+    def bending(self) -> BendingPoints:
+        """Gauss points of the quartic bending energy of the ``"stiffened"`` model."""
+        return bending_points(self.modes)
+
+    @cached_property
+    def kernel_points(self):
+        """(m, phi, D) for the compiled kernel: the compressed set of
+        :func:`compressed_points` when it exists and is smaller, else :attr:`points`."""
+        c = compressed_points(self.points)
+        if c is not None:
+            return c
+        pts = self.points
+        return pts.m.copy(), pts.phi.copy(), pts.D.copy()
+
+    @property
+    def kernel_bending(self):
+        """(pb, pS): the quartic bending energy for the compiled kernel (both empty here)."""
+        n = self.n
+        return np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
+
+    def curvature_terms(self, q):
+        """(V_4, dV_4/dq), the bending energy beyond 1/2 q^T Omega^2 q: zero here."""
+        z = np.zeros_like(q, dtype=np.result_type(q, float))
+        return z.sum(), z
+
+    def bending_energy(self, q):
+        """V_b(q) in J: 1/2 q^T Omega^2 q + V_4(q)."""
+        q = np.asarray(q)
+        V = 0.5 * (self.omega2 @ (q * q)) + self.curvature_terms(q)[0]
+        return V if np.iscomplexobj(V) else float(V)
+
+    def bending_force(self, q) -> np.ndarray:
+        """dV_b/dq."""
+        q = np.asarray(q)
+        return self.omega2 * q + self.curvature_terms(q)[1]
+
+
+class QuadraticLink(Link):
+    """``"stiffened_second_order"``, ``"paper"`` and ``"linear"``: kinetic energy quadratic in
+    (q, dq), ``M = [[I0 + q^T C q, h^T], [h, I]]``, small-slope bending energy.
+
+    The link block is solved in O(n) through its Schur complement ``m11 - h^T h``.
+    """
+
+    def mass(self, q) -> np.ndarray:
+        """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
+        n = self.n
+        M = np.zeros((n + 1, n + 1), dtype=np.result_type(q, float))
+        M[0, 0] = self.I0 + q @ self.C @ q
+        M[0, 1:] = M[1:, 0] = self.h
+        M[1:, 1:] = np.eye(n)
+        return M
+
+    def velocity_forces(self, q, dth, dq) -> np.ndarray:
+        """Velocity terms c of the link equations (left side): M ddg + c = Q."""
+        c = np.zeros(self.n + 1, dtype=np.result_type(q, dq, float))
+        c[0] = 2.0 * dth * (q @ self.C @ dq)
+        c[1:] = -dth**2 * (self.C @ q)
+        return c
+
+    def kinetic_energy(self, q, dth, dq):
+        """The link's kinetic energy (hub, beam, payload) in J."""
+        return 0.5 * ((self.I0 + q @ self.C @ q) * dth**2 + dq @ dq) + dth * (self.h @ dq)
+
+    def accelerations(self, q, dth, dq, f_hub):
+        """(ddtheta_J, ddq) under the hub torque ``f_hub`` (gear spring + external)."""
+        Cq = self.C @ q
+        m11 = self.I0 + q @ Cq
+        f1 = f_hub - 2.0 * dth * (Cq @ dq)
+        f2 = dth**2 * Cq - self.omega2 * q - self.modal_c * dq
+        acc_j = (f1 - self.h @ f2) / (m11 - self.h @ self.h)
+        return acc_j, f2 - self.h * acc_j
+
+
+class ForeshortenedLink(Link):
+    """``"stiffened"``: exact kinetic energy of the foreshortening kinematics and the
+    bending energy of the exact curvature to fourth order (module docstring)."""
+
+    foreshortened = True
+
+    @cached_property
+    def kernel_bending(self):
+        """(pb, pS), V_4 for the compiled kernel, one of the two empty.
+
+        ``pb`` (Q, 2n + 1): the bending points, rows ``[EI w_k, phi''(x_k), phi'(x_k)]``,
+        O(Q n) per evaluation; ``pS`` (r, n, n): the squared quadratic forms of
+        :func:`compressed_bending`, O(r n^2).  The compressed form is used while
+        r n <= Q (n <= 3; 5 to 10 times faster than the points at n = 1, 2), the points
+        beyond (faster there in practice).
+        """
+        n = self.n
+        pb, pS = np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
+        b = self.bending
+        S = compressed_bending(b) if n * (n * (n + 1) // 2) <= b.size else None
+        if S is not None:
+            return pb, np.ascontiguousarray(S)
+        return np.ascontiguousarray(np.column_stack([b.c, b.d2, b.d1])), pS
+
+    @cached_property
+    def _constant_inertia(self) -> np.ndarray:
+        """J_J e1 e1^T + J_p j j^T, j = (1, phi'(L)): the hub and the payload's rotation."""
+        p = self.params
+        j = np.concatenate([[1.0], self.modes.tip_slope])
+        M = p.tip_inertia * np.outer(j, j)
+        M[0, 0] += p.joint_inertia
+        return M
+
+    def terms(self, q, dth=None, dq=None):
+        """Link block M(q) and velocity forces c = sum_k m_k J_k^T A_v,k of "stiffened".
+
+        Per point k: a = x - q^T D q / 2, b = phi.q, J = [[-b, -(D q)^T], [a, phi^T]];
+        A_v = (-dq^T D dq - 2 dth db - dth^2 a, 2 dth da - dth^2 b), da = -(D q).dq,
+        db = phi.dq.  c is None without rates.  Works on complex input (complex step).
+        """
+        pts = self.points
+        n = self.n
+        P = pts.size
+        Dq = pts.D @ q                                   # (P, n)
+        a = pts.x - 0.5 * (Dq @ q)
+        b = pts.phi @ q
+        J = np.empty((P, 2, n + 1), dtype=np.result_type(q, float))
+        J[:, 0, 0] = -b
+        J[:, 0, 1:] = -Dq
+        J[:, 1, 0] = a
+        J[:, 1, 1:] = pts.phi
+        J = J.reshape(2 * P, n + 1)                      # rows: (k, component)
+        mJt = J.T * np.repeat(pts.m, 2)
+        M = mJt @ J + self._constant_inertia
+        M = 0.5 * (M + M.T)                              # exactly symmetric
+        if dq is None:
+            return M, None
+        da = -(Dq @ dq)
+        db = pts.phi @ dq
+        e = (pts.D @ dq) @ dq
+        Av = np.empty((P, 2), dtype=np.result_type(q, dq, dth, float))
+        Av[:, 0] = -e - 2.0 * dth * db - dth**2 * a
+        Av[:, 1] = 2.0 * dth * da - dth**2 * b
+        return M, mJt @ Av.reshape(-1)
+
+    def curvature_terms(self, q):
+        """(V_4, dV_4/dq): V_4 = 1/2 sum_k c_k kappa_k^2 s_k^2 with kappa = phi''.q = u'',
+        s = phi'.q = u' at the bending points.  O(Q n); works on complex input."""
+        b = self.bending
+        kap = b.d2 @ q
+        sl = b.d1 @ q
+        ck = b.c * kap * sl
+        return 0.5 * (ck @ (kap * sl)), (ck * sl) @ b.d2 + (ck * kap) @ b.d1
+
+    def mass(self, q) -> np.ndarray:
+        """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
+        return self.terms(q)[0]
+
+    def velocity_forces(self, q, dth, dq) -> np.ndarray:
+        """Velocity terms c of the link equations (left side): M ddg + c = Q."""
+        return self.terms(q, dth, dq)[1]
+
+    def kinetic_energy(self, q, dth, dq):
+        """The link's kinetic energy (hub, beam, payload) in J."""
+        v = np.concatenate([[dth], dq])
+        return 0.5 * (v @ self.mass(q) @ v)
+
+    def accelerations(self, q, dth, dq, f_hub):
+        """(ddtheta_J, ddq) under the hub torque ``f_hub`` (gear spring + external)."""
+        M, c = self.terms(q, dth, dq)
+        f = -c
+        f[0] += f_hub
+        f[1:] -= self.omega2 * q + self.curvature_terms(q)[1] + self.modal_c * dq
+        acc = np.linalg.solve(M, f)
+        return acc[0], acc[1:]
+
+
+def make_link(nonlinearity: str, modes: ModeSet, params: ArmParameters) -> Link:
+    """The link model of a ``[model] nonlinearity`` option."""
+    if nonlinearity not in NONLINEARITIES:
+        raise ConfigError(f"model.nonlinearity = {nonlinearity!r} is not allowed; "
+                          f"choose one of {', '.join(NONLINEARITIES)}")
+    if nonlinearity == "paper":
+        C = modes.displacement_gram.copy()
+    elif nonlinearity in ("stiffened", "stiffened_second_order"):
+        C = modes.displacement_gram - modes.geometric_stiffness
+    else:
+        C = np.zeros((modes.n, modes.n))
+    cls = ForeshortenedLink if nonlinearity == "stiffened" else QuadraticLink
+    return cls(modes, params, C)

@@ -1,0 +1,197 @@
+"""Sampled-data closed-loop simulation: plant, controller, integrator and recorder.
+
+The controller runs every ``sample_time`` on the measured state and its torque is held
+(zero-order hold) while the plant is integrated between samples (:class:`RK4`).  Built-in
+controllers run in the compiled loop (:mod:`flexarm.sim.kernel`), any other controller
+object in a Python loop with the same compiled integrator.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..arm import ArmModel
+from ..arm import kernel as pk
+from ..control import kernel as ck
+from ..control.laws import Controller, _Compiled
+from ..errors import ConfigError, SimulationDiverged
+from .disturbance import Disturbance
+from .integrator import RK4
+from .kernel import STATUS_OK, closed_loop
+from .plant import _Plant
+from .recorder import Recorder
+from .result import SimulationResult
+from .sensor import Sensor
+
+__all__ = ["simulate", "divergence_bounds"]
+
+
+def _check_duration(duration, sample_time):
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"simulation.duration = {duration} is out of range: must be > 0 (s)")
+    n = round(duration / sample_time)
+    if n < 1:
+        raise ConfigError(f"simulation.duration = {duration} is shorter than one sample "
+                          f"({sample_time} s)")
+    return n
+
+
+def simulate(plant: _Plant, controller: Controller, duration: float,
+             disturbance: Disturbance | None = None, x0=None, integrator: RK4 | None = None,
+             recorder: Recorder | None = None, sensor: Sensor | None = None,
+             raise_on_divergence: bool = False,
+             force_python: bool = False) -> SimulationResult:
+    """Simulate the sampled-data closed loop for ``duration`` seconds.
+
+    Parameters
+    ----------
+    plant : FlexiblePlant or RigidPlant
+    controller : Controller
+        A built-in law (compiled loop) or any object with ``sample_time``, ``reset()`` and
+        ``step(t, y)`` (Python loop).  It is reset first.
+    duration : float
+        Simulated time, s (rounded to whole samples).
+    disturbance : Disturbance, optional
+    x0 : array, optional
+        Initial state (default: rest at theta = 0).
+    integrator, recorder, sensor : optional
+        Defaults ``RK4()``, ``Recorder(1000)``, ``Sensor()``.
+    The run counts as diverged (status -1) when a state is non-finite or leaves the
+    physically meaningful range of :func:`divergence_bounds`.
+    raise_on_divergence : bool
+        Raise :class:`SimulationDiverged` instead of returning ``status = -1``.
+    force_python : bool
+        Run built-in controllers in the Python loop (for testing the compiled one).
+    """
+    disturbance = Disturbance() if disturbance is None else disturbance
+    integrator = RK4() if integrator is None else integrator
+    recorder = Recorder() if recorder is None else recorder
+    sensor = Sensor() if sensor is None else sensor
+    model = plant.model
+    Ts = float(controller.sample_time)
+    n_samples = _check_duration(duration, Ts)
+    n_sub, rec_sub = recorder.layout(Ts, integrator.substeps(plant, Ts))
+    ns = plant.state_size
+    x = model.rest_state() if x0 is None else np.array(x0, dtype=float)
+    if x.shape != (ns,):
+        raise ConfigError(f"simulation initial state has {x.size} values, expected {ns}")
+    if plant.rigid:  # the rigid model keeps theta_M = N theta_J and q = 0
+        x[model.layout.q] = 0.0
+        x[model.layout.dq] = 0.0
+        x[0] = model.params.gear_ratio * x[1]
+        x[model.layout.dtheta_M] = model.params.gear_ratio * x[model.layout.dtheta_J]
+    total_sub = n_samples * n_sub
+    n_rec = total_sub // rec_sub + 1
+    out_t = np.empty(n_rec)
+    out_x = np.empty((n_rec, ns))
+    out_tau = np.empty(n_rec)
+    out_ref = np.empty((n_rec, 3))
+    arrays = plant.arrays()
+    dp = disturbance.kernel()
+    entry = disturbance.entry_code
+    noise = sensor.noise_array(n_samples, ns)
+    quant = sensor.quant_array()
+    x_last = np.empty(ns)
+    bounds = divergence_bounds(model)
+    controller.reset()
+    reference = getattr(controller, "reference", None)
+    has_ref = reference is not None and type(reference).__name__ != "NoReference"
+    if isinstance(controller, _Compiled):
+        if controller.model.n_modes != model.n_modes:
+            raise ConfigError(f"the controller's model has {controller.model.n_modes} modes but "
+                              f"the plant has {model.n_modes}; use the same model.n_modes")
+        rp, rtab = controller.reference.kernel()
+    else:
+        rp, rtab = np.array([0.0, 0, 0, 0, 0]), np.zeros((2, 4))
+    if isinstance(controller, _Compiled) and not force_python:
+        cp, cs, kf, aq, ctab, grid = controller.kernel()
+        status, nrec, k_bad = closed_loop(
+            x, 0.0, Ts, n_samples, n_sub, rec_sub, *arrays, dp, entry, cp, cs, kf, aq, ctab,
+            grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, rp, rtab, noise, quant,
+            bounds, out_t, out_x, out_tau, out_ref, x_last)
+    else:
+        status, nrec, k_bad = _python_loop(
+            controller, x, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry, rp, rtab, noise,
+            quant, bounds, out_t, out_x, out_tau, out_ref, x_last)
+    if status == STATUS_OK:
+        message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
+                   f"{n_sub} RK4 substeps each")
+    else:
+        tb = (k_bad + 1) * Ts
+        last = x_last
+        ratio = np.where(np.isfinite(last), np.abs(last) / bounds[:ns], np.inf)
+        delta = last[0] / model.params.gear_ratio - last[1]
+        if np.isfinite(delta) and abs(delta) / bounds[ns] > ratio.max():
+            name, value, lim = "gear deflection delta", delta, bounds[ns]
+        else:
+            worst = int(np.argmax(ratio))
+            name, value, lim = model.layout.names()[worst], last[worst], bounds[worst]
+        message = (f"simulation diverged at t = {tb:.4g} s: {name} = {value:.3g} "
+                   f"(limit {lim:.3g}); the closed loop is unstable")
+        if raise_on_divergence:
+            raise SimulationDiverged(message, tb, last)
+    return SimulationResult(out_t[:nrec].copy(), out_x[:nrec].copy(), out_tau[:nrec].copy(),
+                            out_ref[:nrec].copy(), int(status), message, model, plant.name, Ts,
+                            n_sub, disturbance, has_ref, {"x_final": x_last})
+
+
+def divergence_bounds(model: ArmModel) -> np.ndarray:
+    """Limits beyond which a state is physically meaningless (a run then 'diverged').
+
+    Angles 1e4 rad, rates 1e5 rad/s (motor 1e7), modal coordinates a tip deflection of
+    2 L, their rates 1e4 times that, and the gear deflection 1 rad (the last entry).
+    """
+    lay = model.layout
+    n = lay.n_modes
+    tipc = np.maximum(np.abs(model.modes.tip), 1e-12)
+    qmax = 2.0 * model.params.length / tipc
+    return np.concatenate([[1e6, 1e4], qmax, [1e7, 1e5], 1e4 * qmax[:n], [1.0]])
+
+
+def _python_loop(controller, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry, rp, rtab,
+                 noise, quant, bounds, out_t, out_x, out_tau, out_ref, x_last):
+    """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
+    x = x0.copy()
+    work = np.empty((5, x.size))
+    hstep = Ts / n_sub
+    nrec = 0
+    sub_count = 0
+    buf = np.empty(3)
+    for k in range(n_samples):
+        t = k * Ts
+        y = x.copy()
+        if noise.shape[0]:
+            y += noise[k]
+        for i in range(2):
+            if quant[i] > 0:
+                y[i] = np.round(y[i] / quant[i]) * quant[i]
+        tau = float(controller.step(t, y))
+        done = 0
+        while done < n_sub:
+            if sub_count % rec_sub == 0 and nrec < out_t.size:
+                tr = t + done * hstep
+                out_t[nrec] = tr
+                out_x[nrec] = x
+                out_tau[nrec] = tau
+                ck.reference_value(tr, rp, rtab, buf)
+                out_ref[nrec] = buf
+                nrec += 1
+            steps = min(rec_sub - sub_count % rec_sub, n_sub - done)
+            pk.rk4_steps(t + done * hstep, x, tau, hstep, steps, *arrays, dp, entry, work)
+            done += steps
+            sub_count += steps
+        if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bounds[:-1])
+                and abs(x[0] / arrays[0][pk.SP_N] - x[1]) <= bounds[-1]):
+            x_last[:] = x
+            return -1, nrec, k
+    if sub_count % rec_sub == 0 and nrec < out_t.size:
+        out_t[nrec] = n_samples * Ts
+        out_x[nrec] = x
+        out_tau[nrec] = out_tau[nrec - 1] if nrec else 0.0
+        ck.reference_value(n_samples * Ts, rp, rtab, buf)
+        out_ref[nrec] = buf
+        nrec += 1
+    x_last[:] = x
+    return 0, nrec, n_samples
