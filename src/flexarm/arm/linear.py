@@ -1,11 +1,12 @@
-"""The arm linearised: state-space matrices and the chain's natural frequencies."""
+"""The arm linearised: state-space matrices, a python-control model with the rig's
+outputs, and the chain's natural frequencies."""
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
 
-__all__ = ["linearize", "chain_frequencies"]
+__all__ = ["linearize", "chain_frequencies", "statespace"]
 
 
 def linearize(model, x0=None, tau_M: float = 0.0, tau_J: float = 0.0):
@@ -47,3 +48,46 @@ def chain_frequencies(model, motor_locked: bool = False, hub_speed: float = 0.0)
         w2 = np.delete(w2, np.argmin(np.abs(w2)))
     w2 = np.sort(w2)
     return np.sign(w2) * np.sqrt(np.abs(w2))
+
+
+def statespace(model, x0=None, tau_M: float = 0.0, outputs=None, sample_time=None,
+               strain_position: float = 0.0):
+    r"""The arm linearised about (x0, tau_M) as a python-control ``StateSpace``.
+
+    .. math::
+
+        \dot x = A x + B\tau_M, \qquad y = C x + D\tau_M
+
+    (deviations from the operating point), with (A, B) of :func:`linearize` and (C, D)
+    the complex-step derivatives of :func:`flexarm.arm.outputs.output_function`: exact to
+    rounding for every output, the tip acceleration included.  The states are named as in
+    :class:`flexarm.arm.state.StateLayout` (``theta_M``, ``theta_J``, ``q_1``...,
+    ``dtheta_M``, ``dtheta_J``, ``dq_1``...), the input ``tau_M``, the outputs after
+    ``outputs`` (default :data:`flexarm.arm.outputs.OUTPUTS`: motor and joint angle, rad;
+    tip deflection, m; root strain; tip acceleration normal to the beam, m/s^2).
+
+    With ``sample_time`` (s) the zero-order-hold discretisation at that period is
+    returned (``control.c2d``), as a sampled controller sees the plant.
+    """
+    import control
+
+    from .outputs import OUTPUTS, output_function
+
+    names = tuple(OUTPUTS if outputs is None else outputs)
+    x0 = model.rest_state() if x0 is None else np.asarray(x0, dtype=float)
+    A, B = linearize(model, x0, tau_M)
+    y = output_function(model, names, strain_position)
+    ns, ny = x0.size, len(names)
+    hstep = 1e-30
+    C = np.empty((ny, ns))
+    for j in range(ns):
+        xc = x0.astype(complex)
+        xc[j] += 1j * hstep
+        C[:, j] = y(xc, tau_M).imag / hstep
+    D = (y(x0.astype(complex), tau_M + 1j * hstep).imag / hstep).reshape(ny, 1)
+    sys = control.ss(A, B, C, D, states=model.layout.names(), inputs=["tau_M"],
+                     outputs=list(names), name=f"arm (n = {model.n_modes}, "
+                     f"{model.nonlinearity})")
+    if sample_time is None:
+        return sys
+    return control.c2d(sys, float(sample_time), "zoh")

@@ -240,6 +240,14 @@ class ArmModel:
         """Tip coordinates (X, Y) in the plane, m, shape (..., 2)."""
         return outputs.tip_position(self, x)
 
+    def surface_strain(self, x, position: float = 0.0) -> np.ndarray:
+        """Bending strain (h/2) u''(x_s) at the surface, ``position`` m from the root."""
+        return outputs.surface_strain(self, x, position)
+
+    def tip_acceleration(self, x, tau_M=0.0, tau_J=0.0):
+        """Inertial tip acceleration normal to the beam, m/s^2 (a tip accelerometer)."""
+        return outputs.tip_acceleration(self, x, tau_M, tau_J)
+
     def deflection(self, x, xs) -> np.ndarray:
         """Beam deflection u(x_s) at stations xs (m) for state x."""
         return outputs.deflection(self, x, xs)
@@ -248,6 +256,12 @@ class ArmModel:
     def linearize(self, x0=None, tau_M: float = 0.0, tau_J: float = 0.0):
         """State-space (A, B) about (x0, tau_M) by complex step (:func:`linear.linearize`)."""
         return linear.linearize(self, x0, tau_M, tau_J)
+
+    def statespace(self, x0=None, tau_M: float = 0.0, outputs=None, sample_time=None,
+                   strain_position: float = 0.0):
+        """The linearised arm as a named python-control ``StateSpace`` with the rig's
+        outputs, continuous or ZOH-sampled (:func:`linear.statespace`)."""
+        return linear.statespace(self, x0, tau_M, outputs, sample_time, strain_position)
 
     def chain_frequencies(self, motor_locked: bool = False, hub_speed: float = 0.0):
         """Undamped natural frequencies (rad/s) of the whole chain, ascending

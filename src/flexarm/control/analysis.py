@@ -19,7 +19,6 @@ direction; a pure relay (``sgn`` with no boundary layer) contributes nothing.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from ..arm import ArmModel
 from . import kernel as ck
@@ -112,14 +111,10 @@ def controller_gain(controller, model: ArmModel, step: float = 1e-9) -> np.ndarr
 
 
 def zoh_plant(plant_model: ArmModel, sample_time: float, x0=None):
-    """(Phi, Gamma): exact zero-order-hold discretisation of the plant linearised at x0."""
-    A, B = plant_model.linearize(x0)
-    ns = A.shape[0]
-    big = np.zeros((ns + 1, ns + 1))
-    big[:ns, :ns] = A * sample_time
-    big[:ns, ns:] = B * sample_time
-    E = scipy.linalg.expm(big)
-    return E[:ns, :ns], E[:ns, ns:]
+    """(Phi, Gamma): exact zero-order-hold discretisation of the plant linearised at x0
+    (the matrices of ``plant_model.statespace(x0, sample_time=...)``)."""
+    sysd = plant_model.statespace(x0, outputs=("theta_J",), sample_time=sample_time)
+    return np.asarray(sysd.A), np.asarray(sysd.B)
 
 
 def sampled_closed_loop(plant_model: ArmModel, controller, x0=None):
