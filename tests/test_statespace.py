@@ -184,3 +184,31 @@ def test_outputs_by_name_and_a_gauge_away_from_the_root():
     assert y[2] == x[model.layout.dq][0]
     with pytest.raises(fa.ConfigError, match="output 'tip_speed' is not known"):
         model.statespace(outputs=("tip_speed",))
+
+
+def test_modes_bode_and_the_zeros_in_json(tmp_path, capsys):
+    """`flexarm modes --bode FILE` draws the responses; --json lists each channel's zeros:
+    the motor and hub channels only on the imaginary axis (minimum phase, interlacing the
+    poles), the tip accelerometer a mirrored real pair (non-minimum phase)."""
+    import json
+
+    from PIL import Image
+
+    from flexarm.cli import main
+
+    png = tmp_path / "bode.png"
+    assert main(["modes", "--json", "--bode", str(png)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    zeros = {k: np.array([complex(*z) for z in v]) for k, v in data["zeros_rad_s"].items()}
+    assert set(zeros) == set(OUTPUTS)
+    for name in ("theta_M", "theta_J"):
+        assert np.all(zeros[name].real == 0)
+    np.testing.assert_allclose(np.sort(np.abs(zeros["theta_M"]))[::2],
+                               data["chain_motor_locked"]["omega_rad_s"], rtol=1e-8)
+    real = zeros["tip_acceleration"][zeros["tip_acceleration"].imag == 0]
+    assert np.any(real.real > 100) and np.any(real.real < -100)
+    with Image.open(png) as im:
+        assert im.size[0] > 800 and im.size[1] > 800
+    assert main(["modes", "--bode", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "(NMP)" in out and "frequency responses written to" in out

@@ -44,6 +44,7 @@ def _arm_from(args):
 
 def cmd_modes(args) -> int:
     from .arm import ArmModel
+    from .arm.linear import channel_zeros
     from .arm.modes import _check_n
 
     params, n, nl = _arm_from(args)
@@ -68,6 +69,11 @@ def cmd_modes(args) -> int:
 
         plot_campbell(_campbell_data(params, n, np.linspace(0.0, max(speeds or [30.0]), 61)),
                       args.campbell)
+    zeros = channel_zeros(model)
+    data["zeros_rad_s"] = {k: [[float(z.real), float(z.imag)] for z in v]
+                           for k, v in zeros.items()}
+    if args.bode:
+        _bode(model, free, zeros, args.bode)
     if args.json:
         json.dump(data, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -94,11 +100,49 @@ def cmd_modes(args) -> int:
             for w, freqs in zip(speeds, rows, strict=True):
                 txt = ", ".join(f"{f:.3f}" for f in freqs[:3])
                 print(f"  {nl_name:>22} at {w:g} rad/s: {txt}")
+    print("\nZeros of tau_M -> output, rad/s (finite ones; +-j w on the imaginary axis):")
+    for name, z in zeros.items():
+        print(f"  {name:>16}: {_zeros_text(z)}")
     if args.plot:
         print(f"\nmode shapes written to {args.plot}")
     if args.campbell:
         print(f"Campbell diagram written to {args.campbell}")
+    if args.bode:
+        print(f"frequency responses written to {args.bode}")
     return 0
+
+
+def _zeros_text(z) -> str:
+    origin = int(np.sum(z == 0))
+    parts = [f"0 (x{origin})"] if origin else []
+    for v in z:
+        if v == 0 or v.imag < 0:
+            continue  # one of each conjugate pair
+        if abs(v.real) <= 1e-6 * abs(v):
+            parts.append(f"+-{abs(v.imag):.4g}j")
+        elif abs(v.imag) <= 1e-6 * abs(v):
+            parts.append(f"{v.real:.4g}" + (" (NMP)" if v.real > 0 else ""))
+        else:
+            parts.append(f"{v.real:.4g}+-{v.imag:.4g}j" + (" (NMP)" if v.real > 0 else ""))
+    return ", ".join(parts) or "none"
+
+
+def _bode(model, poles, zeros, path) -> None:
+    """Frequency responses tau_M -> theta_M, theta_J, u_tip, root strain, tip acceleration."""
+    from .io.plotting import plot_bode
+
+    sys_ = model.statespace()
+    w = np.logspace(0, np.log10(3 * poles.max()), 3000)
+    # the undamped arm's G(jw) is real, its phase only 0 or 180 deg: evaluated a little
+    # right of the axis, s = (j + eta) w, every pole and zero on the axis is seen as if
+    # damped by eta, so the peaks are finite and the phase steps by -180 deg at each pole
+    # and +180 at each zero (none for the tip accelerometer's mirrored real pair)
+    eta = 5e-3
+    g = sys_((1j + eta) * w)          # (outputs, inputs, frequencies)
+    responses = {name: g[i, 0] for i, name in enumerate(sys_.output_labels)}
+    plot_bode(w, responses, poles, zeros, path,
+              f"tau_M -> outputs, n = {model.n_modes}, {model.nonlinearity}, linearised at "
+              f"rest (s = (j + {eta:g}) w)")
 
 
 def _hub_speeds(args):
@@ -195,6 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "list the chain frequencies of every model option")
     m.add_argument("--campbell", help="write a Campbell diagram (frequencies vs hub speed, "
                    "each model option) to this PNG")
+    m.add_argument("--bode", help="write the frequency responses from the motor torque to "
+                   "each sensor's output, poles and zeros marked, to this PNG")
     m.set_defaults(func=cmd_modes)
     s = sub.add_parser("simulate", help="run a scenario TOML")
     s.add_argument("scenario")

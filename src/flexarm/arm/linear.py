@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-__all__ = ["linearize", "chain_frequencies", "statespace"]
+__all__ = ["linearize", "chain_frequencies", "statespace", "channel_zeros"]
 
 
 def linearize(model, x0=None, tau_M: float = 0.0, tau_J: float = 0.0):
@@ -91,3 +91,26 @@ def statespace(model, x0=None, tau_M: float = 0.0, outputs=None, sample_time=Non
     if sample_time is None:
         return sys
     return control.c2d(sys, float(sample_time), "zoh")
+
+
+def channel_zeros(model, outputs=None, x0=None) -> dict:
+    """Finite transmission zeros (rad/s, complex) of each channel tau_M -> output.
+
+    Sorted by magnitude.  Zeros at infinity (the channel's relative degree) come out of
+    the generalised eigenvalue problem as huge numbers; those above 1e3 times the fastest
+    pole are dropped, and those within 1e-6 of it of the origin set to 0.  The motor and
+    joint channels have all their zeros on the imaginary axis, interlacing the poles (the motor-locked chain, the clamped beam); the
+    tip accelerometer's include a real pair, non-minimum phase.
+    """
+    sys = statespace(model, x0, outputs=outputs)
+    fastest = np.abs(sys.poles()).max()
+    out = {}
+    for i, name in enumerate(sys.output_labels):
+        z = np.asarray(sys[i, 0].zeros(), complex)
+        z = z[np.abs(z) < 1e3 * fastest]
+        # zeros at the origin (cancelling the rigid-body poles) come out at rounding level
+        z[np.abs(z) < 1e-6 * fastest] = 0.0
+        # and those on the imaginary axis with a rounding-level real part
+        z.real[np.abs(z.real) < 1e-9 * fastest] = 0.0
+        out[name] = z[np.lexsort((z.real, z.imag, np.round(np.abs(z), 9)))]
+    return out

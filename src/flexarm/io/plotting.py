@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 from ..sim import SimulationResult  # noqa: E402
 from .files import atomic_path  # noqa: E402
 
-__all__ = ["plot_run", "plot_modes", "plot_compare", "plot_campbell", "save"]
+__all__ = ["plot_run", "plot_modes", "plot_compare", "plot_campbell", "plot_bode", "save"]
 
 
 def save(fig, path) -> None:
@@ -106,5 +106,56 @@ def plot_campbell(data, path) -> None:
     ax.set_title("Campbell diagram: free-chain flexible modes at steady spin")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, path)
+
+
+_OUTPUT_UNITS = {"theta_M": "rad", "theta_J": "rad", "u_tip": "m", "root_strain": "-",
+                 "tip_acceleration": "m/s$^2$"}
+
+
+def plot_bode(w, responses: dict, poles, zeros: dict, path, title: str = "") -> None:
+    """Magnitude and phase of each channel tau_M -> output, poles and zeros marked.
+
+    ``w`` (rad/s), ``responses`` name -> complex G(jw), ``poles`` the chain's natural
+    frequencies (rad/s, drawn on every channel), ``zeros`` name -> complex zeros (drawn
+    at |z| on their channel: o on the imaginary axis, s real, d complex; a filled marker
+    for a right-half-plane, non-minimum-phase zero).
+    """
+    names = list(responses)
+    fig, ax = plt.subplots(len(names), 2, figsize=(10, 2.3 * len(names)), sharex=True,
+                           squeeze=False)
+    for i, name in enumerate(names):
+        g = np.asarray(responses[name])
+        mag, ph = ax[i, 0], ax[i, 1]
+        mag.loglog(w, np.abs(g), color=f"C{i}")
+        ph.semilogx(w, np.degrees(np.unwrap(np.angle(g))), color=f"C{i}")
+        for p in poles:
+            for a in (mag, ph):
+                a.axvline(p, color="0.6", ls="--", lw=0.7)
+        lo = np.abs(g)[np.isfinite(g)].min() if np.any(np.isfinite(g)) else 1.0
+        for z in zeros.get(name, ()):
+            r = abs(z)
+            if r <= 0 or not (w[0] <= r <= w[-1]):
+                continue
+            if abs(z.real) <= 1e-6 * r:
+                marker = "o"
+            elif abs(z.imag) <= 1e-6 * r:
+                marker = "s"
+            else:
+                marker = "d"
+            face = f"C{i}" if z.real > 1e-6 * r else "none"
+            mag.plot([r], [lo], marker, color=f"C{i}", mfc=face, ms=7, clip_on=False)
+            mag.axvline(r, color=f"C{i}", ls=":", lw=0.8)
+        mag.set_ylabel(f"|{name}/tau_M|\n[{_OUTPUT_UNITS.get(name, '')}/N m]", fontsize=8)
+        ph.set_ylabel("phase [deg]", fontsize=8)
+        for a in (mag, ph):
+            a.grid(alpha=0.3, which="both")
+    for a in ax[-1]:
+        a.set_xlabel("frequency [rad/s]")
+    ax[0, 0].set_title("magnitude (dashed: poles; dotted, markers: zeros)", fontsize=9)
+    ax[0, 1].set_title("phase", fontsize=9)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     save(fig, path)
