@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .arm import MAX_MODES, NONLINEARITIES, ArmModel, ArmParameters
+from .arm import MAX_MODES, NONLINEARITIES, ArmModel, ArmParameters, Sensor, SensorSet
+from .arm.sensors import RIG_DEFAULTS, SENSOR_KINDS
 from .control import (
     PD,
     SMC,
@@ -31,7 +32,7 @@ from .control import (
 from .control.references import read_csv_columns
 from .errors import ConfigError
 from .io.tomlfile import load_toml
-from .sim import DISTURBANCE_ENTRIES, RK4, Disturbance, FlexiblePlant, Recorder, RigidPlant, Sensor
+from .sim import DISTURBANCE_ENTRIES, RK4, Disturbance, FlexiblePlant, Recorder, RigidPlant
 
 __all__ = ["Scenario", "load_scenario", "resolve", "build"]
 
@@ -44,6 +45,7 @@ _INT = "int"
 _STR = "str"
 _BOOL = "bool"
 _LIST = "list"
+_STRLIST = "strlist"
 
 MODEL_KEYS = {"n_modes": (_INT, 2, 1, MAX_MODES),
               "nonlinearity": (_STR, "stiffened", NONLINEARITIES, None)}
@@ -112,8 +114,24 @@ FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0,
 METRIC_KEYS = {"settle_time": (_NUM, 1.0, 0.0, 1e5),
                "residual_delay": (_NUM, 0.5, 0.0, 1e5),
                "settling_band": (_NUM, 0.02, 0.0, 1.0)}
+SENSOR_KEYS = {"ideal": (_BOOL, True, None, None),
+               "channels": (_STRLIST, list(SENSOR_KINDS), SENSOR_KINDS, None),
+               "delay": (_INT, 0, 0, 1),
+               "seed": (_INT, 0, 0, 2**63 - 1)}
+CHANNEL_KEYS = {
+    "motor_encoder": {"counts_per_rev": (_INT, RIG_DEFAULTS["motor_encoder"]["counts_per_rev"],
+                                         0, 2**40),
+                      "noise_std": (_NUM, 0.0, 0.0, 1.0)},
+    "joint_encoder": {"counts_per_rev": (_INT, RIG_DEFAULTS["joint_encoder"]["counts_per_rev"],
+                                         0, 2**40),
+                      "noise_std": (_NUM, 0.0, 0.0, 1.0)},
+    "strain_gauge": {"noise_std": (_NUM, RIG_DEFAULTS["strain_gauge"]["noise_std"], 0.0, 1.0),
+                     "position": (_NUM, 0.0, 0.0, 1e3)},
+    "accelerometer": {"noise_std": (_NUM, RIG_DEFAULTS["accelerometer"]["noise_std"], 0.0,
+                                    1e6)},
+}
 TOP_KEYS = ("arm", "model", "controller", "reference", "disturbance", "simulation", "metrics",
-            "title", "description")
+            "sensors", "title", "description")
 
 
 def _check(key, value, spec):
@@ -143,6 +161,13 @@ def _check(key, value, spec):
         if not isinstance(value, bool):
             raise ConfigError(f"{key} = {value!r} is not true or false")
         return value
+    if kind == _STRLIST:
+        vals = value if isinstance(value, list) else [value]
+        for i, v in enumerate(vals):
+            if not isinstance(v, str) or v not in lo:
+                raise ConfigError(f"{key}[{i}] = {v!r} is not allowed; choose from "
+                                  + ", ".join(lo))
+        return list(vals)
     if kind == _LIST:
         vals = value if isinstance(value, list) else [value]
         out = []
@@ -194,6 +219,7 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     out["disturbance"] = _table(raw, "disturbance", DIST_KEYS)
     out["controller"] = _resolve_controller(raw.get("controller", {}), base_dir, out)
     out["metrics"] = _table(raw, "metrics", METRIC_KEYS)
+    out["sensors"] = _resolve_sensors(raw)
     sim = out["simulation"]
     if sim["duration"] <= 0:
         raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: "
@@ -214,6 +240,32 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     if len(sim["quantization"]) not in (1, 2) or min(sim["quantization"]) < 0:
         raise ConfigError("simulation.quantization must be one or two values >= 0 (rad)")
     return out
+
+
+def _resolve_sensors(raw):
+    """[sensors]: absent, the ideal full state; present, the rig's channels by default."""
+    if "sensors" not in raw:
+        return {"ideal": True}
+    tab = raw["sensors"]
+    if not isinstance(tab, dict):
+        raise ConfigError("sensors must be a table")
+    flat = {k: v for k, v in tab.items() if k not in CHANNEL_KEYS}
+    spec = dict(SENSOR_KEYS)
+    spec["ideal"] = (_BOOL, False, None, None)
+    res = _table({"sensors": flat}, "sensors", spec)
+    if res["ideal"]:
+        extra = [k for k in tab if k != "ideal"]
+        if extra:
+            raise ConfigError(f"sensors.{extra[0]} is not used with sensors.ideal = true "
+                              "(the ideal measurement is the full state)")
+        return {"ideal": True}
+    for k in tab:
+        if k in CHANNEL_KEYS and k not in res["channels"]:
+            raise ConfigError(f"sensors.{k} is set but {k} is not in sensors.channels")
+    for k in res["channels"]:
+        res[k] = _table({k: tab.get(k, {})}, f"sensors.{k}", CHANNEL_KEYS[k])
+    SensorSet.from_settings(res)   # the set's own checks (an empty or repeated channel)
+    return res
 
 
 def _resolve_reference(raw, base_dir):
@@ -381,8 +433,11 @@ def build(settings: dict) -> Scenario:
     if sim["dq0"]:
         x0[lay.dq] = sim["dq0"]
     quant = sim["quantization"]
-    sensor = Sensor(tuple(quant) if len(quant) == 2 else (quant[0], quant[0]),
-                    sim["noise_std"], sim["seed"])
+    if st["sensors"]["ideal"]:
+        sensor = Sensor(tuple(quant) if len(quant) == 2 else (quant[0], quant[0]),
+                        sim["noise_std"], sim["seed"])
+    else:
+        sensor = SensorSet.from_settings(st["sensors"])
     return Scenario(st, model, cmodel, plant, controller, disturbance, RK4(sim["omega_h"]),
                     Recorder(sim["record_rate"]), sensor, sim["duration"], x0)
 

@@ -9,8 +9,10 @@ from .link import NONLINEARITIES, ForeshortenedLink, Link, QuadraticLink, make_l
 from .model import ArmModel
 from .modes import MAX_MODES, ModeSet, clamped_mass_modes, frequency_function, pinned_modes
 from .parameters import TABLE_I, ArmParameters
+from .sensors import SENSOR_KINDS, Sensor, SensorSet, SensorSpec
 from .state import StateLayout
 
 __all__ = ["ArmParameters", "TABLE_I", "ModeSet", "MAX_MODES", "clamped_mass_modes",
            "pinned_modes", "frequency_function", "ArmModel", "StateLayout", "NONLINEARITIES",
-           "Link", "QuadraticLink", "ForeshortenedLink", "make_link"]
+           "Link", "QuadraticLink", "ForeshortenedLink", "make_link", "Sensor", "SensorSet",
+           "SensorSpec", "SENSOR_KINDS"]

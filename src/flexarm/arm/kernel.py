@@ -34,6 +34,9 @@ SP_SIZE = 10
 # disturbance entry points
 ENTRY_ACCELERATION, ENTRY_JOINT, ENTRY_MOTOR = 0, 1, 2
 
+# measurement channels of the rig's sensors (flexarm.arm.sensors)
+CH_MOTOR_ENCODER, CH_JOINT_ENCODER, CH_STRAIN, CH_ACCELEROMETER = range(4)
+
 
 def scratch_size(n: int) -> int:
     """Length of the ``wk`` scratch array for n modes."""
@@ -400,3 +403,54 @@ def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
                              pS, wk, nm, dp, entry, work)
     return rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
                          wk, nm, dp, entry, work)
+
+
+def tip_kinematics(model):
+    """``ta`` of :func:`tip_normal_acceleration`: [L, draws_in, phi(L), phi'(L), D(L)]."""
+    m = model.modes
+    draws_in = model.nonlinearity in ("stiffened", "stiffened_second_order")
+    return np.concatenate([[model.params.length, 1.0 if draws_in else 0.0], m.tip,
+                           m.tip_slope, np.ascontiguousarray(m.slope_gram).ravel()])
+
+
+@njit(cache=True, inline="always")
+def tip_normal_acceleration(x, dx, ta):
+    """Inertial tip acceleration normal to the beam from the state x and its derivative dx.
+
+    The compiled mirror of :func:`flexarm.arm.outputs.tip_acceleration` (its docstring has
+    the formula); ``ta`` from :func:`tip_kinematics`.
+    """
+    ns = x.shape[0]
+    n = (ns - 4) // 2
+    nd = n + 2
+    L = ta[0]
+    o_t, o_s, o_d = 2, 2 + n, 2 + 2 * n
+    b = 0.0
+    db = 0.0
+    ddb = 0.0
+    s = 0.0
+    qDq = 0.0
+    qDdq = 0.0
+    dqDdq = 0.0
+    qDddq = 0.0
+    for i in range(n):
+        b += ta[o_t + i] * x[2 + i]
+        db += ta[o_t + i] * x[nd + 2 + i]
+        ddb += ta[o_t + i] * dx[nd + 2 + i]
+        s += ta[o_s + i] * x[2 + i]
+        if ta[1] != 0.0:
+            for j in range(n):
+                d = ta[o_d + i * n + j]
+                qDq += x[2 + i] * d * x[2 + j]
+                qDdq += x[2 + i] * d * x[nd + 2 + j]
+                dqDdq += x[nd + 2 + i] * d * x[nd + 2 + j]
+                qDddq += x[2 + i] * d * dx[nd + 2 + j]
+    a = L - 0.5 * qDq
+    da = -qDdq
+    dda = -(dqDdq + qDddq)
+    tan = 1.0 - 0.5 * s * s if ta[1] != 0.0 else 1.0
+    dth = x[nd + 1]
+    ddth = dx[nd + 1]
+    ax = dda - 2.0 * dth * db - ddth * b - dth * dth * a
+    ay = ddb + 2.0 * dth * da + ddth * a - dth * dth * b
+    return (-s * ax + tan * ay) / np.sqrt(tan * tan + s * s)

@@ -99,8 +99,9 @@ def channel_zeros(model, outputs=None, x0=None) -> dict:
     Sorted by magnitude.  Zeros at infinity (the channel's relative degree) come out of
     the generalised eigenvalue problem as huge numbers; those above 1e3 times the fastest
     pole are dropped, and those within 1e-6 of it of the origin set to 0.  The motor and
-    joint channels have all their zeros on the imaginary axis, interlacing the poles (the motor-locked chain, the clamped beam); the
-    tip accelerometer's include a real pair, non-minimum phase.
+    joint channels have all their zeros on the imaginary axis, interlacing the poles (the
+    motor-locked chain, the clamped beam); the tip accelerometer's include a real pair,
+    non-minimum phase.
     """
     sys = statespace(model, x0, outputs=outputs)
     fastest = np.abs(sys.poles()).max()

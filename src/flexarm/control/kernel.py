@@ -301,3 +301,73 @@ def control_step(t, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres, ha
     cs[CS_TAU] = tau
     cs[CS_TAUSLOW] = tau_s
     return tau
+
+
+@njit(cache=True)
+def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres, half_width,
+               Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, work):
+    """One sample of the block controller: feedforward + linear block + nonlinear law.
+
+    ``tau = sat(tau_ff[k] + v_0 + law(y_law))``, where the linear block (any discrete LTI
+    system, state ``xc``) reads the measurement's deviation from the reference,
+    ``e = z - zref[k]``, and the torque it commanded last, ``w = tau - tau_ff[k]`` (for
+    an observer that must know the saturated torque):
+
+        v = Cc xc + Dc e,        xc <- Ac xc + Bc e + Bw w .
+
+    Row 0 of v is a torque (N m); further rows, if any, are a state estimate's deviation
+    from the reference state, and the law then reads ``y_law = xref[k] + v[1:]``; without
+    them it reads ``y``, the measured state (ideal measurement).  The law is
+    :func:`control_step` (code ``SLOW_NONE`` for none).  Tables hold their last row past
+    their end; an empty ``tff`` is zero feedforward.  ``taumax`` > 0 limits the total.
+    ``work``: scratch of at least ``len(e) + len(v) + len(xc) + len(y)``.
+    """
+    nz = z.shape[0]
+    m = xc.shape[0]
+    nv = Cc.shape[0]
+    ns = y.shape[0]
+    o_v = nz
+    o_x = nz + nv
+    o_y = o_x + m
+    kk = k
+    if kk > tff.shape[0] - 1:
+        kk = tff.shape[0] - 1
+    tau_ff = tff[kk] if kk >= 0 else 0.0
+    kz = k
+    if kz > zref.shape[0] - 1:
+        kz = zref.shape[0] - 1
+    for i in range(nz):
+        work[i] = z[i] - (zref[kz, i] if kz >= 0 else 0.0)
+    for i in range(nv):
+        v = 0.0
+        for j in range(m):
+            v += Cc[i, j] * xc[j]
+        for j in range(nz):
+            v += Dc[i, j] * work[j]
+        work[o_v + i] = v
+    tau = tau_ff
+    if nv > 0:
+        tau += work[o_v]
+    if nv > 1:
+        kx = k
+        if kx > xref.shape[0] - 1:
+            kx = xref.shape[0] - 1
+        for i in range(ns):
+            work[o_y + i] = (xref[kx, i] if kx >= 0 else 0.0) + work[o_v + 1 + i]
+        tau += control_step(t, work[o_y:o_y + ns], r, dr, ddr, cp, cs, kf, aq, tab, grid,
+                            rules, centres, half_width)
+    else:
+        tau += control_step(t, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres,
+                            half_width)
+    tau = _sat(tau, taumax)
+    w = tau - tau_ff
+    for i in range(m):
+        a = Bw[i] * w
+        for j in range(m):
+            a += Ac[i, j] * xc[j]
+        for j in range(nz):
+            a += Bc[i, j] * work[j]
+        work[o_x + i] = a
+    for i in range(m):
+        xc[i] = work[o_x + i]
+    return tau

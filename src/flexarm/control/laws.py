@@ -93,6 +93,15 @@ class _Compiled(Controller):
         """Arrays the compiled loop needs: (cp, cs, kf, aq, ctab, grid)."""
         return self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid
 
+    def blocks(self):
+        """The linear block and feedforward tables of the compiled loop
+        (:func:`flexarm.control.kernel.block_step`): none for a plain law, which reads
+        the ideal measured state."""
+        ns = self.model.layout.size
+        return (np.zeros((0, 0)), np.zeros((0, ns)), np.zeros(0), np.zeros((0, 0)),
+                np.zeros((0, ns)), np.zeros(0), np.zeros(0), np.zeros((0, ns)),
+                np.zeros((0, ns)), 0.0)
+
     def step(self, t: float, y) -> float:
         if self._ref_kernel is None:
             self._ref_kernel = self.reference.kernel()
@@ -103,6 +112,12 @@ class _Compiled(Controller):
         return ck.control_step(float(t), np.asarray(y, dtype=float), buf[0], buf[1], buf[2],
                                self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid,
                                ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
+
+    @property
+    def reads_state(self) -> bool:
+        """Whether the law reads the measured state (an open loop reads nothing)."""
+        return (int(self._cp[ck.CP_CODE]) not in (ck.SLOW_NONE, ck.SLOW_OPENLOOP)
+                or self._cp[ck.CP_FAST] != 0.0)
 
     @property
     def last_torque(self) -> float:

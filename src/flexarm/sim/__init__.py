@@ -5,6 +5,7 @@ Layer 3 of flexarm (``docs/architecture.md``): it imports :mod:`flexarm.arm` and
 :mod:`flexarm.control` and nothing above them.
 """
 
+from ..arm.sensors import Sensor
 from .disturbance import DISTURBANCE_ENTRIES, Disturbance
 from .integrator import RK4
 from .loop import divergence_bounds, simulate
@@ -12,7 +13,6 @@ from .metrics import rest_to_rest_metrics, run_metrics, tracking_metrics
 from .plant import FlexiblePlant, RigidPlant
 from .recorder import Recorder
 from .result import SimulationResult
-from .sensor import Sensor
 
 __all__ = ["FlexiblePlant", "RigidPlant", "Disturbance", "DISTURBANCE_ENTRIES", "RK4",
            "Recorder", "Sensor", "SimulationResult", "simulate", "divergence_bounds",

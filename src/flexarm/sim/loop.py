@@ -14,6 +14,7 @@ import numpy as np
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
+from ..arm.sensors import Sensor, SensorSet
 from ..control import kernel as ck
 from ..control.laws import Controller, _Compiled
 from ..errors import ConfigError, SimulationDiverged
@@ -23,7 +24,6 @@ from .kernel import STATUS_OK, closed_loop
 from .plant import _Plant
 from .recorder import Recorder
 from .result import SimulationResult
-from .sensor import Sensor
 
 __all__ = ["simulate", "divergence_bounds"]
 
@@ -40,7 +40,7 @@ def _check_duration(duration, sample_time):
 
 def simulate(plant: _Plant, controller: Controller, duration: float,
              disturbance: Disturbance | None = None, x0=None, integrator: RK4 | None = None,
-             recorder: Recorder | None = None, sensor: Sensor | None = None,
+             recorder: Recorder | None = None, sensor: Sensor | SensorSet | None = None,
              raise_on_divergence: bool = False,
              force_python: bool = False) -> SimulationResult:
     """Simulate the sampled-data closed loop for ``duration`` seconds.
@@ -49,27 +49,33 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     ----------
     plant : FlexiblePlant or RigidPlant
     controller : Controller
-        A built-in law (compiled loop) or any object with ``sample_time``, ``reset()`` and
-        ``step(t, y)`` (Python loop).  It is reset first.
+        A built-in law or :class:`flexarm.control.lti.LinearController` (compiled loop),
+        or any object with ``sample_time``, ``reset()`` and ``step(t, z)`` (Python loop).
+        It is reset first.
     duration : float
         Simulated time, s (rounded to whole samples).
     disturbance : Disturbance, optional
     x0 : array, optional
         Initial state (default: rest at theta = 0).
-    integrator, recorder, sensor : optional
-        Defaults ``RK4()``, ``Recorder(1000)``, ``Sensor()``.
-    The run counts as diverged (status -1) when a state is non-finite or leaves the
-    physically meaningful range of :func:`divergence_bounds`.
+    integrator, recorder : optional
+        Defaults ``RK4()``, ``Recorder(1000)``.
+    sensor : Sensor or SensorSet, optional
+        What the controller measures: the ideal full state (``Sensor``, the default for
+        the built-in laws, which read the state) or the rig's channels (``SensorSet``).
+        A controller designed for a measurement (``controller.measurement``) is measured
+        with it by default, and refuses another.
     raise_on_divergence : bool
-        Raise :class:`SimulationDiverged` instead of returning ``status = -1``.
+        Raise :class:`SimulationDiverged` instead of returning ``status = -1``.  The run
+        counts as diverged (status -1) when a state is non-finite or leaves the
+        physically meaningful range of :func:`divergence_bounds`.
     force_python : bool
         Run built-in controllers in the Python loop (for testing the compiled one).
     """
     disturbance = Disturbance() if disturbance is None else disturbance
     integrator = RK4() if integrator is None else integrator
     recorder = Recorder() if recorder is None else recorder
-    sensor = Sensor() if sensor is None else sensor
     model = plant.model
+    sensor = _measurement(controller, sensor, model)
     Ts = float(controller.sample_time)
     n_samples = _check_duration(duration, Ts)
     n_sub, rec_sub = recorder.layout(Ts, integrator.substeps(plant, Ts))
@@ -84,24 +90,30 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         x[model.layout.dtheta_M] = model.params.gear_ratio * x[model.layout.dtheta_J]
     total_sub = n_samples * n_sub
     n_rec = total_sub // rec_sub + 1
+    nz = ns if sensor.ideal else sensor.size
     out_t = np.empty(n_rec)
     out_x = np.empty((n_rec, ns))
     out_tau = np.empty(n_rec)
     out_ref = np.empty((n_rec, 3))
+    out_z = np.empty((n_samples, nz))
     arrays = plant.arrays()
     dp = disturbance.kernel()
     entry = disturbance.entry_code
     noise = sensor.noise_array(n_samples, ns)
-    quant = sensor.quant_array()
+    quant = sensor.quant_array() if sensor.ideal else np.zeros(2)
+    channels = sensor.kernel(model)
     x_last = np.empty(ns)
     bounds = divergence_bounds(model)
     controller.reset()
     reference = getattr(controller, "reference", None)
     has_ref = reference is not None and type(reference).__name__ != "NoReference"
     if isinstance(controller, _Compiled):
-        if controller.model.n_modes != model.n_modes:
+        if sensor.ideal and controller.model.n_modes != model.n_modes:
+            # the measured state is the plant's: a law on it needs the same layout (a
+            # controller behind the rig's sensors may use any model)
             raise ConfigError(f"the controller's model has {controller.model.n_modes} modes but "
-                              f"the plant has {model.n_modes}; use the same model.n_modes")
+                              f"the plant has {model.n_modes}; use the same model.n_modes "
+                              "(or the rig's sensors and an estimator)")
         rp, rtab = controller.reference.kernel()
     else:
         rp, rtab = np.array([0.0, 0, 0, 0, 0]), np.zeros((2, 4))
@@ -110,11 +122,12 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         status, nrec, k_bad = closed_loop(
             x, 0.0, Ts, n_samples, n_sub, rec_sub, *arrays, dp, entry, cp, cs, kf, aq, ctab,
             grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, rp, rtab, noise, quant,
-            bounds, out_t, out_x, out_tau, out_ref, x_last)
+            *channels, *controller.blocks(), sensor.delay, bounds, out_t, out_x, out_tau,
+            out_ref, out_z, x_last)
     else:
         status, nrec, k_bad = _python_loop(
-            controller, x, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry, rp, rtab, noise,
-            quant, bounds, out_t, out_x, out_tau, out_ref, x_last)
+            controller, plant, sensor, x, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry,
+            rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z, x_last)
     if status == STATUS_OK:
         message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
                    f"{n_sub} RK4 substeps each")
@@ -132,9 +145,31 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
                    f"(limit {lim:.3g}); the closed loop is unstable")
         if raise_on_divergence:
             raise SimulationDiverged(message, tb, last)
+    n_meas = min(n_samples, k_bad + 1) if status != STATUS_OK else n_samples
     return SimulationResult(out_t[:nrec].copy(), out_x[:nrec].copy(), out_tau[:nrec].copy(),
                             out_ref[:nrec].copy(), int(status), message, model, plant.name, Ts,
-                            n_sub, disturbance, has_ref, {"x_final": x_last})
+                            n_sub, disturbance, has_ref, {"x_final": x_last},
+                            z=out_z[:n_meas].copy(), z_labels=list(sensor.labels(model)))
+
+
+def _measurement(controller, sensor, model):
+    """The measurement of this run: the given one, else the controller's own, else the
+    ideal full state; refused where the controller cannot read it."""
+    own = getattr(controller, "measurement", None)
+    if sensor is None:
+        sensor = own if own is not None else Sensor()
+    elif own is not None and (own.ideal != sensor.ideal or own.delay != sensor.delay or
+                              list(own.labels(model)) != list(sensor.labels(model))):
+        raise ConfigError(f"the controller reads {own.labels(model)} with a delay of "
+                          f"{own.delay} sample(s) but the sensors give "
+                          f"{sensor.labels(model)} with {sensor.delay}; design it for "
+                          "these sensors")
+    if not sensor.ideal and isinstance(controller, _Compiled) and own is None \
+            and controller.reads_state:
+        raise ConfigError("this controller reads the full state (modal coordinates "
+                          "included), which the rig's sensors do not give: use "
+                          "sensors.ideal = true, or a controller with a state estimator")
+    return sensor
 
 
 def divergence_bounds(model: ArmModel) -> np.ndarray:
@@ -150,8 +185,9 @@ def divergence_bounds(model: ArmModel) -> np.ndarray:
     return np.concatenate([[1e6, 1e4], qmax, [1e7, 1e5], 1e4 * qmax[:n], [1.0]])
 
 
-def _python_loop(controller, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry, rp, rtab,
-                 noise, quant, bounds, out_t, out_x, out_tau, out_ref, x_last):
+def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp,
+                 entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
+                 x_last):
     """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
     x = x0.copy()
     work = np.empty((5, x.size))
@@ -159,15 +195,27 @@ def _python_loop(controller, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp, entr
     nrec = 0
     sub_count = 0
     buf = np.empty(3)
+    held = 0.0
+    pending = 0.0
     for k in range(n_samples):
         t = k * Ts
-        y = x.copy()
-        if noise.shape[0]:
-            y += noise[k]
-        for i in range(2):
-            if quant[i] > 0:
-                y[i] = np.round(y[i] / quant[i]) * quant[i]
-        tau = float(controller.step(t, y))
+        if sensor.ideal:
+            z = x.copy()
+            if noise.shape[0]:
+                z += noise[k]
+            for i in range(2):
+                if quant[i] > 0:
+                    z[i] = np.round(z[i] / quant[i]) * quant[i]
+        else:
+            z = _rig_measurement(sensor, plant, t, x, held, dp, entry,
+                                 noise[k] if noise.shape[0] else None)
+        out_z[k] = z
+        tau_c = float(controller.step(t, z))
+        if sensor.delay:
+            tau, pending = pending, tau_c
+        else:
+            tau = tau_c
+        held = tau
         done = 0
         while done < n_sub:
             if sub_count % rec_sub == 0 and nrec < out_t.size:
@@ -195,3 +243,20 @@ def _python_loop(controller, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp, entr
         nrec += 1
     x_last[:] = x
     return 0, nrec, n_samples
+
+
+def _rig_measurement(sensor, plant, t, x, held, dp, entry, noise):
+    """The rig's channels at t, as the compiled loop measures them: the accelerometer
+    from the compiled dx/dt under the held torque and the disturbance at t."""
+    model = plant.model
+    codes, steps, lin, ta = sensor.kernel(model)
+    z = lin @ x
+    if sensor.needs_acceleration:
+        dx = np.empty(x.size)
+        pk.rhs(float(t), x, float(held), *plant.arrays(), dp, entry, dx)
+        z[codes == pk.CH_ACCELEROMETER] = pk.tip_normal_acceleration(x, dx, ta)
+    if noise is not None:
+        z = z + noise
+    q = steps > 0
+    z[q] = np.round(z[q] / steps[q]) * steps[q]
+    return z

@@ -30,6 +30,9 @@ class SimulationResult:
     status : int
         0 success, -1 diverged.
     message : str
+    z : ndarray (samples, channels)
+        What the controller measured at each sample (``z_labels`` names the channels:
+        the state names for the ideal measurement, the sensors' outputs for the rig's).
     """
 
     t: np.ndarray
@@ -45,6 +48,8 @@ class SimulationResult:
     disturbance: Disturbance
     has_reference: bool = True
     info: dict = field(default_factory=dict)
+    z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    z_labels: list = field(default_factory=list)
 
     @property
     def success(self) -> bool:

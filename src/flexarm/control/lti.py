@@ -1,0 +1,209 @@
+r"""A compiled block that runs any discrete linear controller, with feedforward tables.
+
+.. math::
+
+    e_k = z_k - z^{ref}_k, \qquad v_k = C_c\xi_k + D_c e_k, \qquad
+    \tau_k = \mathrm{sat}(\tau^{ff}_k + v_{k,0} + \text{law}_k),
+
+    \xi_{k+1} = A_c\xi_k + B_c e_k + B_w(\tau_k - \tau^{ff}_k) .
+
+:math:`z_k` is the measurement vector (the rig's channels, :class:`flexarm.arm.SensorSet`,
+or the ideal full state), :math:`z^{ref}, \tau^{ff}` and the reference state
+:math:`x^{ref}` are per-sample tables (a feedforward plan; the last row holds past the
+end).  The input :math:`B_w` lets an observer use the torque actually commanded, after
+the limit (anti-windup).  Rows of :math:`v` past the first, if any, are an estimate of the
+state's deviation from :math:`x^{ref}`; a built-in nonlinear law (``law``) then runs on
+:math:`x^{ref}_k + v_{k,1:}` instead of on the measured state: that is how the paper's
+composite runs on estimated states.
+
+The controller is data, not code: a Kalman filter with an LQR, a controller designed in
+python-control (:meth:`LinearController.from_statespace`), or any other discrete LTI
+system runs in the same compiled block (:func:`flexarm.control.kernel.block_step`), in
+flexarm's loop and sample by sample from plain Python (:meth:`LinearController.step`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError, DesignError
+from . import kernel as ck
+from .laws import _Compiled
+
+__all__ = ["LinearController", "Feedforward"]
+
+
+class Feedforward:
+    """Per-sample tables: torque ``tau`` (N,), reference state ``x`` (N, ns) and the
+    reference's own measurement ``z`` (N, nz); each may be empty (zero)."""
+
+    def __init__(self, tau=None, x=None, z=None, note: str = ""):
+        self.tau = np.zeros(0) if tau is None else np.ascontiguousarray(tau, float).ravel()
+        self.x = None if x is None else np.ascontiguousarray(np.atleast_2d(x), float)
+        self.z = None if z is None else np.ascontiguousarray(np.atleast_2d(z), float)
+        self.note = note
+
+    def tables(self, nz: int, ns: int):
+        x = np.zeros((0, ns)) if self.x is None else self.x
+        z = np.zeros((0, nz)) if self.z is None else self.z
+        if x.shape[1] != ns:
+            raise ConfigError(f"feedforward reference state has {x.shape[1]} columns; the "
+                              f"model has {ns} states")
+        if z.shape[1] != nz:
+            raise ConfigError(f"feedforward reference measurement has {z.shape[1]} columns; "
+                              f"the sensors give {nz}")
+        return self.tau, z, x
+
+
+class LinearController(_Compiled):
+    """Any discrete LTI controller (module docstring), with feedforward and torque limit.
+
+    Parameters
+    ----------
+    model : ArmModel
+        The controller's model (for the state layout of ``x_ref`` and of a law).
+    A, B, C, D : array_like
+        The block: state (m), input the measurement deviation (nz), output the torque
+        (row 0) and optionally a state-estimate deviation (rows 1..ns).
+    sample_time : float
+    measurement : Sensor or SensorSet
+        What the controller reads (its design depends on it): ``simulate`` measures with
+        it unless told otherwise, and refuses a different layout.
+    Bw : array_like, optional
+        Input of the commanded torque's deviation from the feedforward (m,).
+    feedforward : Feedforward, optional
+    torque_limit : float, optional
+        |tau| limit, N m (1.91 for the rig's motor).
+    law : built-in controller, optional
+        A nonlinear law (SMC, FuzzySMC, Composite, ...) run on the state estimate; C must
+        then have 1 + ns rows.
+    """
+
+    def __init__(self, model, A, B, C, D, sample_time, measurement, Bw=None, feedforward=None,
+                 torque_limit=None, law=None, name: str = "linear"):
+        ref = law.reference if law is not None else None
+        super().__init__(model, ref, sample_time, torque_limit)
+        self.measurement = measurement
+        nz = measurement.size if not measurement.ideal else model.layout.size
+        ns = model.layout.size
+        A = np.asarray(A, float)
+        A = A.reshape(0, 0) if A.size == 0 else np.atleast_2d(A)
+        m = A.shape[0]
+        if A.shape != (m, m):
+            raise DesignError(f"controller.A must be square; it is {A.shape}")
+        B = np.asarray(B, float).reshape(m, nz)
+        C = np.atleast_2d(np.asarray(C, float))
+        D = np.asarray(D, float).reshape(C.shape[0], nz)
+        if C.shape[1] != m:
+            raise DesignError(f"controller.C has {C.shape[1]} columns; the block has {m} states")
+        if C.shape[0] not in (1, 1 + ns):
+            raise DesignError(f"controller.C has {C.shape[0]} rows: 1 (the torque) or 1 + "
+                              f"{ns} (the torque and a state estimate)")
+        if law is not None and C.shape[0] != 1 + ns:
+            raise DesignError("a law on estimated states needs C with 1 + ns rows (the "
+                              "state estimate)")
+        for key, arr in (("A", A), ("B", B), ("C", C), ("D", D)):
+            if not np.all(np.isfinite(arr)):
+                raise DesignError(f"controller.{key} has non-finite entries")
+        self.A, self.B, self.C, self.D = (np.ascontiguousarray(a) for a in (A, B, C, D))
+        self.Bw = (np.zeros(m) if Bw is None else
+                   np.ascontiguousarray(np.asarray(Bw, float).reshape(m)))
+        self.feedforward = Feedforward() if feedforward is None else feedforward
+        self._tff, self._zref, self._xref = self.feedforward.tables(nz, ns)
+        self.law = law
+        self.name = name
+        if law is not None:
+            if not isinstance(law, _Compiled) or isinstance(law, LinearController):
+                raise DesignError("LinearController's law must be a built-in law")
+            self._cp = law._cp.copy()
+            self._cp[ck.CP_TAUMAX] = 0.0   # one limit, on the total
+            self._kf, self._aq, self._ctab, self._grid = law._kf, law._aq, law._ctab, law._grid
+        else:
+            self._cp[ck.CP_CODE] = ck.SLOW_NONE
+        self._xc = np.zeros(m)
+        self._work = np.empty(nz + self.C.shape[0] + m + ns)
+        self._nz = nz
+        self.reset()
+
+    @classmethod
+    def from_statespace(cls, sys, model, measurement, feedforward=None, torque_limit=None,
+                        law=None, name: str = "statespace"):
+        """A python-control discrete ``StateSpace`` as the block.
+
+        Its inputs are the measurement channels, in the order of ``measurement`` (by
+        label when the system is labelled), plus optionally a last input named
+        ``"tau"``: the commanded torque's deviation from the feedforward.  Its outputs
+        are the torque and, optionally, ns state-estimate deviations.  ``sys.dt`` is the
+        sample time.
+        """
+        dt = getattr(sys, "dt", None)
+        if not dt or dt is True:
+            raise DesignError("the controller must be a discrete StateSpace with a sample "
+                              "time (dt > 0), e.g. from control.c2d or control.dlqe")
+        labels = (measurement.labels(model) if measurement.ideal else measurement.labels())
+        nz = len(labels)
+        B = np.asarray(sys.B, float)
+        D = np.asarray(sys.D, float)
+        names = list(getattr(sys, "input_labels", []))
+        Bw = None
+        if B.shape[1] == nz + 1:
+            if names and names[-1] != "tau":
+                raise DesignError(f"the controller has {nz + 1} inputs; the last must be "
+                                  "'tau' (the commanded torque)")
+            if np.any(D[:, -1] != 0):
+                raise DesignError("the controller's torque input must not feed through "
+                                  "(D[:, tau] = 0): the torque depends on it")
+            Bw, B, D = B[:, -1], B[:, :-1], D[:, :-1]
+        elif B.shape[1] != nz:
+            raise DesignError(f"the controller has {B.shape[1]} inputs; the measurement "
+                              f"{labels} has {nz} (plus an optional 'tau')")
+        if names and not all(n.startswith("u[") for n in names[:nz]) \
+                and names[:nz] != labels:
+            raise DesignError(f"the controller's inputs {names[:nz]} are not the "
+                              f"measurement channels {labels}")
+        return cls(model, sys.A, B, sys.C, D, float(dt), measurement, Bw, feedforward,
+                   torque_limit, law, name)
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "_xc"):
+            self._xc[:] = 0.0
+            if self.law is not None:
+                self.law.reset()
+                self._cs[:] = self.law._cs
+
+    def blocks(self):
+        return (self.A, self.B, self.Bw, self.C, self.D, self._xc, self._tff, self._zref,
+                self._xref, 0.0 if self.torque_limit is None else self.torque_limit)
+
+    def step(self, t: float, z) -> float:
+        """Torque (N m) from the measurement vector z at time t (s), sample by sample.
+
+        The same compiled code as flexarm's loop; the sample index is round(t / Ts).
+        """
+        if self._ref_kernel is None:
+            self._ref_kernel = self.reference.kernel()
+            self._ref_buf = np.empty(3)
+        rp, rtab = self._ref_kernel
+        buf = self._ref_buf
+        ck.reference_value(float(t), rp, rtab, buf)
+        z = np.ascontiguousarray(z, dtype=float)
+        if z.shape != (self._nz,):
+            raise ConfigError(f"measurement has {z.size} values; the controller reads "
+                              f"{self._nz}")
+        y = z if self.measurement.ideal else np.full(self.model.layout.size, np.nan)
+        k = int(round(float(t) / self.sample_time))
+        return ck.block_step(float(t), k, z, y, buf[0], buf[1], buf[2], self._cp, self._cs,
+                             self._kf, self._aq, self._ctab, self._grid, ck.RULES,
+                             ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, *self.blocks(), self._work)
+
+    def settings(self) -> dict:
+        d = {"type": self.name, "states": int(self.A.shape[0]),
+             "measurement": (self.measurement.labels() if not self.measurement.ideal
+                             else "ideal full state"),
+             "torque_limit": self.torque_limit, "sample_time": self.sample_time,
+             "feedforward": self.feedforward.note or ("none" if not self._tff.size else
+                                                      "table")}
+        if self.law is not None:
+            d["law"] = self.law.settings()
+        return d
