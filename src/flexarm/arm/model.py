@@ -241,8 +241,13 @@ class ArmModel:
         return outputs.tip_position(self, x)
 
     def deflection(self, x, xs) -> np.ndarray:
-        """Beam deflection u(x_s) at stations xs (m) for state x."""
+        """Beam deflection u(x_s) at stations xs (m) for a state or an array of states."""
         return outputs.deflection(self, x, xs)
+
+    def beam_position(self, x, xs) -> np.ndarray:
+        """Plane coordinates (X, Y) of the beam at stations xs (m), shape (..., len(xs), 2),
+        foreshortened like :meth:`tip_position` (:func:`outputs.beam_position`)."""
+        return outputs.beam_position(self, x, xs)
 
     # --- linear analysis (flexarm.arm.linear) ---------------------------------------
     def linearize(self, x0=None, tau_M: float = 0.0, tau_J: float = 0.0):

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["tip_deflection", "root_strain", "tip_position", "deflection"]
+from .quadrature import slope_integral
+
+__all__ = ["tip_deflection", "root_strain", "tip_position", "deflection", "beam_position"]
 
 
 def _q(model, x):
@@ -42,5 +44,26 @@ def tip_position(model, x) -> np.ndarray:
 
 
 def deflection(model, x, xs) -> np.ndarray:
-    """Beam deflection u(x_s) at stations xs (m) for state x."""
-    return np.asarray(x)[2:2 + model.n_modes] @ model.modes.shape(xs)
+    """Beam deflection u(x_s) at stations xs (m) for state x, shape (...,) + xs.shape."""
+    return _q(model, x) @ model.modes.shape(xs)
+
+
+def beam_position(model, x, xs) -> np.ndarray:
+    """Plane coordinates (X, Y) of the beam at stations xs (m), shape (..., len(xs), 2).
+
+    A beam point at x_s lies at (x_s + s(x_s), u(x_s)) in the hub frame, turned by
+    theta_J.  For both stiffened models s(x_s) = -q^T D(x_s) q / 2 is the foreshortening
+    (``D`` of :func:`flexarm.arm.quadrature.slope_integral`), so the station x_s = L is
+    :func:`tip_position` (to rounding); the other models keep s = 0, as their tip does.
+    """
+    x = np.asarray(x, dtype=float)
+    xs = np.atleast_1d(np.asarray(xs, dtype=float))
+    q = _q(model, x)
+    u = deflection(model, x, xs)
+    ax = np.broadcast_to(xs, u.shape)
+    if model.nonlinearity in ("stiffened", "stiffened_second_order"):
+        D = slope_integral(model.modes, xs)
+        ax = ax - 0.5 * np.einsum("...i,pij,...j->...p", q, D, q)
+    th = x[..., 1, None]
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([ax * c - u * s, ax * s + u * c], axis=-1)
