@@ -114,3 +114,60 @@ def test_reproduce_quick_keys(tmp_path):
             assert part in node, key
             node = node[part]
     assert (out / "report.md").read_text().count("![") >= 5
+
+
+# --- first-run rough edges (issue 11) -------------------------------------------------------
+
+def test_modes_config_with_only_arm(tmp_path, capsys):
+    f = tmp_path / "arm.toml"
+    f.write_text("[arm]\ntip_mass = 0.0\n")
+    assert main(["modes", "--config", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "m_p = 0 kg" in out and "1.87510" in out  # no payload: the clamped-free beam
+    assert main(["modes", "--config", str(f), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["clamped"]["beta_L"][0] == pytest.approx(1.875104, abs=1e-6)
+    f.write_text("[model]\nn_modes = 3\n")
+    assert main(["modes", "--config", str(f), "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["clamped"]["beta_L"]) == 3
+
+
+def test_modes_config_still_checks_arm_and_model(tmp_path, capsys):
+    f = tmp_path / "arm.toml"
+    f.write_text("[arm]\ntip_mass = -1.0\n")
+    assert main(["modes", "--config", str(f)]) == 2
+    assert "arm.tip_mass" in capsys.readouterr().err
+    f.write_text("[arms]\ntip_mass = 0.1\n")
+    assert main(["modes", "--config", str(f)]) == 2
+    assert "arms is not a known scenario table" in capsys.readouterr().err
+
+
+def test_scenario_without_controller_runs_with_zero_torque(tmp_path, capsys):
+    f = tmp_path / "free.toml"
+    f.write_text("[simulation]\nduration = 0.5\nq0 = [0.01, 0.0]\n")
+    out = tmp_path / "run"
+    assert main(["simulate", str(f), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "no [controller]" in text and "torque is zero" in text and "composite" in text
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "ok" and m["max_abs_torque_Nm"] == 0.0
+    assert m["max_abs_tip_mm"] > 1.0  # the released beam vibrates
+    import tomllib
+
+    st = tomllib.loads((out / "settings.toml").read_text())
+    assert st["controller"]["type"] == "none"
+    # the resolved settings run again as a scenario
+    again = tmp_path / "again.toml"
+    again.write_text((out / "settings.toml").read_text())
+    assert main(["simulate", str(again), "--out", str(tmp_path / "run2")]) == 0
+
+
+def test_controller_table_without_type_lists_the_types(tmp_path, capsys):
+    f = tmp_path / "half.toml"
+    f.write_text("[controller]\nsample_time = 0.002\n")
+    assert main(["simulate", str(f), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.type" in err[0] and "torque_file" not in err[0]
+    for t in ("none", "openloop", "smc", "fsmc", "pd", "computed_torque", "composite"):
+        assert t in err[0]
+    assert not (tmp_path / "run").exists()

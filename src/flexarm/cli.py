@@ -25,11 +25,10 @@ class _Parser(argparse.ArgumentParser):
 def _arm_from(args):
     from .arm import ArmParameters
     from .io.tomlfile import load_toml
-    from .scenario import resolve
+    from .scenario import resolve_model
 
     if args.config:
-        raw = load_toml(args.config)
-        st = resolve(raw, Path(args.config).parent)
+        st = resolve_model(load_toml(args.config))
         n = st["model"]["n_modes"]
         nl = st["model"]["nonlinearity"]
         params = ArmParameters(**st["arm"])
@@ -132,7 +131,7 @@ def _campbell_data(params, n, speeds):
 def cmd_simulate(args) -> int:
     from .io.run import write_run
     from .io.tomlfile import load_toml
-    from .scenario import build, resolve
+    from .scenario import CONTROLLER_TYPES, build, resolve
     from .sim import run_metrics, simulate
 
     path = Path(args.scenario)
@@ -147,7 +146,12 @@ def cmd_simulate(args) -> int:
     metrics["nonlinearity"] = sc.model.nonlinearity
     metrics["substeps"] = res.substeps
     title = settings.get("title") or path.stem
-    write_run(args.out, res, metrics, settings, f"{title} ({sc.controller.settings()['type']})")
+    ctype = settings["controller"]["type"]
+    write_run(args.out, res, metrics, settings, f"{title} ({ctype})")
+    if ctype == "none":
+        print("no [controller] in the scenario: the motor torque is zero (controller.type = "
+              "none; the others are " + ", ".join(t for t in CONTROLLER_TYPES if t != "none")
+              + ")")
     print(res.message)
     if not res.success:
         print(f"flexarm: warning: {res.message}", file=sys.stderr)

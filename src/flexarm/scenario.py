@@ -33,10 +33,11 @@ from .errors import ConfigError
 from .io.tomlfile import load_toml
 from .sim import DISTURBANCE_ENTRIES, RK4, Disturbance, FlexiblePlant, Recorder, RigidPlant, Sensor
 
-__all__ = ["Scenario", "load_scenario", "resolve", "build"]
+__all__ = ["Scenario", "load_scenario", "resolve", "resolve_model", "build"]
 
 SLOW_TYPES = ("smc", "fsmc", "pd", "computed_torque")
-CONTROLLER_TYPES = ("openloop",) + SLOW_TYPES + ("composite",)
+#: "none" is zero motor torque: what a scenario without a [controller] table runs
+CONTROLLER_TYPES = ("none", "openloop") + SLOW_TYPES + ("composite",)
 
 # --- schema: key -> (kind, default, low, high); kind in num, int, str, bool, list, any ----
 _NUM = "num"
@@ -105,6 +106,7 @@ SLOW_KEYS = {
            "feedforward": (_BOOL, False, None, None)},
     "computed_torque": {"kp": (_NUM, 400.0, 0.0, 1e12), "kd": (_NUM, 40.0, 0.0, 1e12)},
     "openloop": {"torque_file": (_STR, "", None, None)},
+    "none": {},
 }
 FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0, 10.0], None, None),
              "R": (_NUM, 100.0, 0.0, 1e12),
@@ -172,27 +174,42 @@ def _table(data, name, keys, required=False):
     return out
 
 
-def resolve(raw: dict, base_dir: Path | None = None) -> dict:
-    """Validate a scenario dict and fill in every default (the content of settings.toml)."""
+def _check_top(raw):
     if not isinstance(raw, dict):
         raise ConfigError("the scenario must be a TOML table")
     for k in raw:
         if k not in TOP_KEYS:
             raise ConfigError(f"{k} is not a known scenario table; known: " + ", ".join(TOP_KEYS))
+
+
+def resolve_model(raw: dict) -> dict:
+    """The ``[arm]`` and ``[model]`` tables of a scenario, checked and filled in.
+
+    For what needs the arm alone (``flexarm modes --config``, ``flexarm animate``): the
+    other tables are not read, so a file with only ``[arm]`` is enough, and a full
+    scenario is not refused over a controller setting the arm does not need.
+    """
+    _check_top(raw)
+    arm_raw = raw.get("arm", {})
+    params = ArmParameters.from_dict(arm_raw if isinstance(arm_raw, dict) else None)
+    model = _table(raw, "model", MODEL_KEYS)
+    params.damping_ratios(model["n_modes"])  # list length must match n_modes
+    return {"arm": params.to_dict(), "model": model}
+
+
+def resolve(raw: dict, base_dir: Path | None = None) -> dict:
+    """Validate a scenario dict and fill in every default (the content of settings.toml)."""
+    _check_top(raw)
     base_dir = Path(".") if base_dir is None else Path(base_dir)
     out: dict = {}
     for k in ("title", "description"):
         if k in raw:
             out[k] = _check(k, raw[k], (_STR, "", None, None))
-    arm_raw = raw.get("arm", {})
-    params = ArmParameters.from_dict(arm_raw if isinstance(arm_raw, dict) else None)
-    out["arm"] = params.to_dict()
-    out["model"] = _table(raw, "model", MODEL_KEYS)
-    params.damping_ratios(out["model"]["n_modes"])  # list length must match n_modes
+    out.update(resolve_model(raw))
     out["simulation"] = _table(raw, "simulation", SIM_KEYS)
     out["reference"] = _resolve_reference(raw, base_dir)
     out["disturbance"] = _table(raw, "disturbance", DIST_KEYS)
-    out["controller"] = _resolve_controller(raw.get("controller", {}), base_dir, out)
+    out["controller"] = _resolve_controller(raw.get("controller"), base_dir, out)
     out["metrics"] = _table(raw, "metrics", METRIC_KEYS)
     sim = out["simulation"]
     if sim["duration"] <= 0:
@@ -232,8 +249,16 @@ def _resolve_reference(raw, base_dir):
 
 
 def _resolve_controller(craw, base_dir, out):
+    if craw is None:
+        # no [controller] at all: the arm runs free (zero torque), and the type says so
+        craw = {"type": "none"}
     if not isinstance(craw, dict):
         raise ConfigError("controller must be a table")
+    if "type" not in craw and "torque_file" not in craw:
+        # a torque file alone still means openloop, as it always has
+        raise ConfigError("controller.type is not given; choose one of "
+                          + ", ".join(CONTROLLER_TYPES) + " (or leave out [controller] "
+                          "for zero torque)")
     typ = _check("controller.type", craw.get("type", "openloop"), COMMON_CTRL["type"])
     sub_tables = {"model", "slow", "fast"}
     if typ == "composite":
@@ -350,7 +375,9 @@ def build(settings: dict) -> Scenario:
     Ts = c["sample_time"]
     limit = c["torque_limit"] or None
     reference = _reference(st["reference"])
-    if c["type"] == "openloop":
+    if c["type"] == "none":
+        controller = OpenLoop([0.0], [0.0], cmodel, Ts)
+    elif c["type"] == "openloop":
         cols = read_csv_columns(c["torque_file"], "controller.torque_file", ("t", "tau"))
         controller = OpenLoop(cols["t"], cols["tau"], cmodel, Ts, limit)
     elif c["type"] == "composite":
