@@ -1,4 +1,4 @@
-"""The ``flexarm`` command line: modes, simulate, sweep, reproduce.
+"""The ``flexarm`` command line: modes, simulate, animate, sweep, reproduce.
 
 Bad input is reported as one line ``flexarm: error: ...`` on stderr with exit code 2.
 """
@@ -162,6 +162,32 @@ def cmd_simulate(args) -> int:
     return 0 if res.success else 1
 
 
+def cmd_animate(args) -> int:
+    import time
+
+    from .arm import ArmModel, ArmParameters
+    from .io.animation import animate, check_options
+    from .io.run import read_run
+    from .scenario import resolve_model
+
+    run_dir = Path(args.run_dir)
+    out = Path(args.out) if args.out else run_dir / "animation.gif"
+    check_options(out, args.fps, args.speed, args.exaggerate)  # before reading anything
+    columns, raw = read_run(run_dir)
+    st = resolve_model(raw)
+    model = ArmModel(ArmParameters(**st["arm"]), st["model"]["n_modes"],
+                     st["model"]["nonlinearity"])
+    ctype = raw.get("controller", {}).get("type") if isinstance(raw.get("controller"),
+                                                                dict) else None
+    title = (raw.get("title") or run_dir.resolve().name) + (f" ({ctype})" if ctype else "")
+    t0 = time.perf_counter()
+    info = animate(model, columns, out, args.fps, args.speed, args.exaggerate, title)
+    print(f"{info.frames} frames ({info.duration_s:g} s of simulation at {info.fps:g} fps, "
+          f"speed {info.speed:g}x) rendered in {time.perf_counter() - t0:.1f} s")
+    print(f"animation written to {out}")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from .sweep import plan_sweep, run_sweep
 
@@ -204,6 +230,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario")
     s.add_argument("--out", required=True, help="output folder")
     s.set_defaults(func=cmd_simulate)
+    a = sub.add_parser("animate", help="draw a simulated run (GIF, or MP4 with ffmpeg)")
+    a.add_argument("run_dir", metavar="RUN_DIR",
+                   help="folder written by flexarm simulate (timeseries.csv, settings.toml)")
+    a.add_argument("--out", help="output file, .gif or .mp4 (default RUN_DIR/animation.gif)")
+    a.add_argument("--fps", type=float, default=25.0,
+                   help="frames per second, 1 to 50 (default 25)")
+    a.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per second of playback, 0.01 to 100 (default 1)")
+    a.add_argument("--exaggerate", type=float, default=1.0,
+                   help="factor on the drawn deflection, 0 to 100 (default 1: as simulated)")
+    a.set_defaults(func=cmd_animate)
     w = sub.add_parser("sweep", help="run a scenario over a grid or Monte Carlo sample of "
                        "settings (robustness)")
     w.add_argument("scenario")
