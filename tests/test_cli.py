@@ -113,7 +113,14 @@ def test_reproduce_quick_keys(tmp_path):
         for part in key.split("."):
             assert part in node, key
             node = node[part]
-    assert (out / "report.md").read_text().count("![") >= 5
+    report = (out / "report.md").read_text()
+    assert report.count("![") >= 5
+    from PIL import Image
+
+    for key in ("sine", "rest_to_rest"):  # the report shows the two animations
+        assert f"](animation_{key}.gif)" in report
+        with Image.open(out / f"animation_{key}.gif") as im:
+            assert im.format == "GIF" and im.n_frames == m["animations"][key]["frames"] > 1
 
 
 # --- first-run rough edges (issue 11) -------------------------------------------------------

@@ -28,7 +28,11 @@ from .io.plotting import plot_compare, plot_modes, plot_run
 from .io.tomlfile import dumps_toml
 from .sim import Disturbance, FlexiblePlant, RigidPlant, run_metrics, simulate
 
-__all__ = ["reproduce", "PAPER"]
+__all__ = ["reproduce", "PAPER", "ANIMATION_FPS"]
+
+#: frames per second of the report's animations (full run, --quick): 15 fps keeps the
+#: two GIFs to about 135 frames, some 2 s of a ~7 s warm run (docs/architecture.md)
+ANIMATION_FPS = (15.0, 5.0)
 
 PAPER = {"lambda": 70.0, "rho": 2.0, "disturbance_amplitude": 20.0, "disturbance_frequency": 1.0,
          "reference_amplitude": 2.0, "reference_frequency": 1.0, "sample_time": 1e-3,
@@ -216,7 +220,7 @@ def _retuned_why(d):
         "would otherwise spend seconds catching up.", ""]
 
 
-def _retuned_section(out, dur, lines, metrics, settings):
+def _retuned_section(out, dur, lines, metrics, settings, runs):
     model = ArmModel(n_modes=PAPER["n_modes"])
     d = design_flexible(model, PAPER["sample_time"], rho=PAPER["rho"],
                         disturbance_bound=PAPER["disturbance_amplitude"], xi=PAPER["rho"],
@@ -240,8 +244,10 @@ def _retuned_section(out, dur, lines, metrics, settings):
     m = run_metrics(res, 1.0)
     m_nd = run_metrics(simulate(FlexiblePlant(model), d.composite(model, ref), dur, None,
                                 x0=x0), 1.0)
-    m_so = run_metrics(simulate(FlexiblePlant(model), d.composite(model, ref, False), dur,
-                                dist, x0=x0), 1.0)
+    res_so = simulate(FlexiblePlant(model), d.composite(model, ref, False), dur, dist, x0=x0)
+    m_so = run_metrics(res_so, 1.0)
+    runs["sine"] = [("re-tuned composite", res, m.get("max_abs_error_deg")),
+                    ("slow law only", res_so, m_so.get("max_abs_error_deg"))]
     metrics["flexible_retuned"] = {**m, "nonlinearity": model.nonlinearity, "R": d.R,
                                    "lambda": d.lam, "ds_filter": d.ds_filter,
                                    "without_disturbance": m_nd, "slow_only": m_so}
@@ -263,7 +269,7 @@ def _retuned_section(out, dur, lines, metrics, settings):
     return d
 
 
-def _rest_to_rest_runs(model, d, ref, label, out, settings):
+def _rest_to_rest_runs(model, d, ref, label, out, settings, runs):
     rows = {}
     for key, fast in (("composite", True), ("slow_only", False)):
         if fast and not d.stable:
@@ -272,6 +278,9 @@ def _rest_to_rest_runs(model, d, ref, label, out, settings):
         res = simulate(FlexiblePlant(model), c, 4.0)
         m = run_metrics(res, 1.0, ref)
         r2r = m.get("rest_to_rest", {})
+        runs.setdefault("rest_to_rest", []).append(
+            (f"{key.replace('_', ' ')}, {label.replace('_', ' ')}", res,
+             r2r.get("residual_tip_mm")))
         rows[key] = {**r2r, "status": m["status"], "message": m["message"],
                      "max_abs_tip_mm": m.get("max_abs_tip_mm"),
                      "torque_tv_per_s": m.get("torque_tv_per_s")}
@@ -286,16 +295,16 @@ def _rest_to_rest_runs(model, d, ref, label, out, settings):
     return rows
 
 
-def _rest_to_rest_section(out, lines, metrics, settings, d):
+def _rest_to_rest_section(out, lines, metrics, settings, d, runs):
     """Composite against the same slow law alone on a 1 rad / 1 s quintic (no disturbance)."""
     model = ArmModel(n_modes=PAPER["n_modes"])
     ref = Quintic(0.0, 1.0, 0.0, 1.0)
-    rows = _rest_to_rest_runs(model, d, ref, "paper_switching", out, settings)
+    rows = _rest_to_rest_runs(model, d, ref, "paper_switching", out, settings, runs)
     # the same design with a boundary layer on the switching term: is the fast loop needed
     # once the slow law itself is smooth?
     smooth = design_flexible(model, d.sample_time, d.separation, d.rho, d.disturbance_bound,
                              d.xi, d.Q, boundary_layer=d.rho / d.s_gain)
-    srows = _rest_to_rest_runs(model, smooth, ref, "boundary_layer", None, settings)
+    srows = _rest_to_rest_runs(model, smooth, ref, "boundary_layer", None, settings, runs)
     metrics["rest_to_rest"] = {**rows, "boundary_layer": {**srows, "phi": smooth.boundary_layer,
                                                           "R": smooth.R}}
     db = rows["reduction_dB"]
@@ -328,6 +337,41 @@ def _rest_to_rest_section(out, lines, metrics, settings, d):
               ""]
 
 
+def _best(candidates):
+    """The (label, result, score) of the lowest finite score; None if there is none."""
+    ok = [c for c in candidates if c[2] is not None and np.isfinite(c[2]) and c[1].success]
+    return min(ok, key=lambda c: c[2]) if ok else None
+
+
+def _animation_section(out, lines, metrics, runs, fps):
+    """GIFs of the best controller of the sinusoid (section 4) and of the move (section 5)."""
+    from .io.animation import animate
+
+    lines += ["## Animations", "",
+              f"The arm as simulated (deflection to scale, {fps:g} frames per second, real "
+              "time), drawn by `flexarm animate` from the model's own deflected shape: hub, "
+              "beam, payload, the rigid reference line at theta* (dashed), the tip's recent "
+              "path, and the hub error and torque so far. Each shows the run of its section "
+              "with the best score.", ""]
+    metrics["animations"] = {}
+    for key, name, score in (("sine", "paper sinusoid, full plant", "max abs e [deg]"),
+                             ("rest_to_rest", "rest-to-rest move", "residual tip [mm]")):
+        best = _best(runs.get(key, []))
+        if best is None:
+            lines += [f"No stable run of the {name} to animate.", ""]
+            continue
+        label, res, value = best
+        path = out / f"animation_{key}.gif"
+        info = animate(res.model, res.columns(), path, fps,
+                       title=f"{name}: {label}")
+        metrics["animations"][key] = {"file": path.name, "run": label, "frames": info.frames,
+                                      "fps": fps, "render_s": info.render_s}
+        others = ", ".join(f"{lab} {_fmt(v)}" for lab, _, v in runs[key] if lab != label)
+        lines += [f"{name.capitalize()}: {label} ({score} {_fmt(value)}; "
+                  f"{others}), {info.frames} frames.", "",
+                  f"![{name}]({path.name})", ""]
+
+
 def reproduce(out: Path, quick: bool = False) -> dict:
     """Run everything and write report.md, metrics.json, settings.toml and figures to out."""
     t0 = time.perf_counter()
@@ -348,8 +392,10 @@ def reproduce(out: Path, quick: bool = False) -> dict:
               "![Fig 6](fig6_modes.png)", ""]
     _lqr_section(lines, metrics, settings)
     _flexible_section(out, dur, lines, metrics, settings)
-    d = _retuned_section(out, dur, lines, metrics, settings)
-    _rest_to_rest_section(out, lines, metrics, settings, d)
+    runs: dict = {}
+    d = _retuned_section(out, dur, lines, metrics, settings, runs)
+    _rest_to_rest_section(out, lines, metrics, settings, d, runs)
+    _animation_section(out, lines, metrics, runs, ANIMATION_FPS[1 if quick else 0])
     metrics["elapsed_s"] = time.perf_counter() - t0
     write_json(out / "metrics.json", metrics)
     write_text(out / "settings.toml", dumps_toml(_clean(settings)) + "\n")
