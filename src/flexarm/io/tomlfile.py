@@ -1,10 +1,11 @@
-"""Reading scenario TOML (stdlib tomllib) and writing resolved settings back as TOML."""
+"""Reading scenario TOML (stdlib tomllib) and writing resolved settings back (tomli-w)."""
 
 from __future__ import annotations
 
-import math
 import tomllib
 from pathlib import Path
+
+import tomli_w
 
 from ..errors import ConfigError
 
@@ -22,38 +23,27 @@ def load_toml(path) -> dict:
         raise ConfigError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
 
 
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if v is None:
-        return '""'
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+def _without_none(data, key=""):
+    """``data`` without the keys whose value is None; a None in a list is an error.
+
+    TOML has no null.  In flexarm's settings None means "not set, take the default"
+    (``controller.slow.s_gain``, the designed fuzzy gains before the design), and a key
+    left out reads back as exactly that, so the resolved settings run again as written.
+    """
+    if isinstance(data, dict):
+        return {k: _without_none(v, f"{key}.{k}" if key else str(k))
+                for k, v in data.items() if v is not None}
+    if isinstance(data, list | tuple):
+        if any(v is None for v in data):
+            raise ValueError(f"{key} holds a None, which TOML cannot write")
+        return [_without_none(v, key) for v in data]
+    return data
 
 
-def dumps_toml(data: dict, _prefix: str = "") -> str:
-    """Nested dict of scalars, strings and lists to TOML text (tables after values)."""
-    lines = []
-    tables = []
-    for k, v in data.items():
-        if isinstance(v, dict):
-            tables.append((k, v))
-        else:
-            lines.append(f"{k} = {_value(v)}")
-    out = "\n".join(lines)
-    for k, v in tables:
-        name = f"{_prefix}.{k}" if _prefix else k
-        body = dumps_toml(v, name)
-        out += ("\n\n" if out else "") + f"[{name}]" + ("\n" + body if body else "")
-    return out
+def dumps_toml(data: dict) -> str:
+    """Nested dict of scalars, strings and lists to TOML text (``tomli_w``), None left out.
+
+    Values come before tables, and keys and strings are quoted and escaped as TOML needs
+    (``docs/dependencies.md``: why tomli-w and not a writer of flexarm's own).
+    """
+    return tomli_w.dumps(_without_none(data)).rstrip("\n")
