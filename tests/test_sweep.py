@@ -24,7 +24,7 @@ from flexarm.errors import ConfigError
 from flexarm.scenario import build, resolve
 from flexarm.sweep import Sample, Vary, parse_sample, parse_vary, plan_sweep, run_sweep
 from flexarm.sweep.execute import DIED, LocalPool
-from flexarm.sweep.progress import Progress, format_duration
+from flexarm.sweep.progress import Progress
 from flexarm.sweep.store import Store
 
 FSMC = """
@@ -347,20 +347,46 @@ def test_store_refuses_a_second_row_for_a_point(tmp_path):
 
 
 def test_progress_bar_on_a_terminal_and_plain_lines_otherwise():
+    # a terminal: tqdm's bar, redrawn in place, with the resumed runs counted in
     tty = io.StringIO()
     p = Progress(20, done=5, stream=tty, tty=True)
-    for _ in range(15):
-        p.update("ok")
+    for k in range(15):
+        p.update("diverged" if k == 3 else "ok")
     p.close()
     text = tty.getvalue()
-    assert "\r" in text and "[########################]" in text and "20/20" in text
+    assert text.startswith("\r") and text.endswith("\n") and text.count("\n") == 1
+    last = text.rsplit("\r", 1)[-1]
+    assert "sweep: 100%" in last and "20/20" in last and "run/s" in last
+    assert "1 diverged" in last
+    # a file or a pipe: a plain line at each tenth, never a carriage return
     plain = io.StringIO()
     p = Progress(1000, stream=plain, tty=False)
     for k in range(1000):
         p.update("diverged" if k % 100 == 0 else "ok")
     p.close()
     lines = plain.getvalue().splitlines()
-    assert 10 <= len(lines) <= 11 and "\r" not in plain.getvalue()
-    assert lines[-1].startswith("sweep: 1000/1000 (100%)") and "10 diverged" in lines[-1]
-    assert "runs/s" in lines[-1] and "ETA" in lines[-1]
-    assert format_duration(3725) == "1:02:05" and format_duration(None) == "--:--"
+    assert len(lines) == 10 and "\r" not in plain.getvalue()
+    assert [ln.split()[1] for ln in lines] == [f"{100 * k}/1000" for k in range(1, 11)]
+    assert lines[-1].startswith("sweep: 1000/1000 (100%)") and lines[-1].endswith("10 diverged")
+    assert "run/s" in lines[-1] and "ETA" in lines[-1]
+    # a resumed sweep with nothing left says so once, without a rate it cannot know
+    plain = io.StringIO()
+    Progress(10, done=10, stream=plain, tty=False).close()
+    assert plain.getvalue() == "sweep: 10/10 (100%) ?run/s, ETA ?\n"
+
+
+def test_progress_rate_counts_from_the_first_finished_run(monkeypatch):
+    clock = iter([100.0, 160.0, 161.0, 162.0, 163.0])  # 60 s of worker start-up first
+    import types
+
+    import flexarm.sweep.progress as progress
+
+    monkeypatch.setattr(progress, "time", types.SimpleNamespace(monotonic=lambda: next(clock)))
+    plain = io.StringIO()
+    p = Progress(100, stream=plain, tty=False, interval=1e9)
+    assert p.rate is None
+    p.update()
+    assert p.rate is None  # one run gives no rate yet
+    p.update()
+    p.update()
+    assert p.rate == pytest.approx(1.0)  # 2 runs in the 2 s after the first, not 3 in 63 s

@@ -1,9 +1,11 @@
-"""Progress of a long batch of runs: a redrawn bar on a terminal, sparse lines otherwise.
+"""Progress of a long batch of runs: tqdm's bar on a terminal, sparse plain lines otherwise.
 
-On a terminal the bar is redrawn in place (at most ten times a second, so that drawing
-never costs a measurable share of a fast sweep).  When the stream is a file or a pipe
-(CI logs, ``nohup``) a redrawn bar would leave thousands of carriage-return fragments, so
-a plain line is written at each tenth of the work and at most every ``interval`` seconds.
+On a terminal, tqdm draws the bar: redrawn at most ten times a second, fitted to the
+terminal's width, with the rate and the time left.  When the stream is a file or a pipe
+(CI logs, ``nohup``), tqdm has no line mode: it writes every redraw into one line of
+carriage returns, or nothing at all with ``disable=None``.  So there a plain line is
+written at each tenth of the work and at most every ``interval`` seconds, in tqdm's own
+format (``docs/dependencies.md`` has the measurements behind this split).
 """
 
 from __future__ import annotations
@@ -11,17 +13,12 @@ from __future__ import annotations
 import sys
 import time
 
-__all__ = ["Progress", "format_duration"]
+from tqdm import tqdm
 
+__all__ = ["Progress"]
 
-def format_duration(seconds: float | None) -> str:
-    """``seconds`` as ``h:mm:ss`` or ``m:ss`` (``--:--`` when unknown)."""
-    if seconds is None or seconds != seconds or seconds == float("inf"):
-        return "--:--"
-    s = int(round(seconds))
-    h, rem = divmod(s, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+#: a plain line: "sweep: 500/1000 (50%) 12.3run/s, ETA 00:40, 3 diverged"
+LINE_FORMAT = "{desc}: {n_fmt}/{total_fmt} ({percentage:.0f}%) {rate_fmt}, ETA {remaining}{postfix}"
 
 
 class Progress:
@@ -57,12 +54,14 @@ class Progress:
         self.interval = float(interval)
         self.label = label
         self.counts: dict[str, int] = {}
-        self.start = time.monotonic()
         self._t_first: float | None = None
-        self._t_last = self.start
-        self._last_draw = -1.0
-        self._last_line = self.start
+        self._t_last = time.monotonic()
+        self._last_line = self._t_last
         self._last_decile = self._decile()
+        self._bar = None
+        if tty:
+            self._bar = tqdm(total=self.total, initial=self.done, file=self.stream,
+                             desc=label, unit="run", mininterval=0.1, dynamic_ncols=True)
 
     def _decile(self) -> int:
         return (10 * self.done) // self.total if self.total else 10
@@ -81,19 +80,8 @@ class Progress:
         elapsed = self._t_last - self._t_first
         return n / elapsed if elapsed > 0 else None
 
-    @property
-    def eta(self) -> float | None:
-        """Seconds left at the current rate."""
-        r = self.rate
-        return (self.total - self.done) / r if r else None
-
-    def _text(self) -> str:
-        r = self.rate
-        rate = f"{r:.3g} runs/s" if r else "-- runs/s"
-        pct = 100.0 * self.done / self.total if self.total else 100.0
-        bad = ", ".join(f"{n} {k}" for k, n in sorted(self.counts.items()) if k != "ok")
-        return (f"{self.done}/{self.total} ({pct:.0f}%) {rate}, ETA {format_duration(self.eta)}"
-                + (f", {bad}" if bad else ""))
+    def _bad(self) -> str:
+        return ", ".join(f"{n} {k}" for k, n in sorted(self.counts.items()) if k != "ok")
 
     def update(self, status: str = "ok", n: int = 1) -> None:
         """Count ``n`` more finished runs with this status and redraw if it is time."""
@@ -103,33 +91,31 @@ class Progress:
         if self._t_first is None:
             self._t_first = now
         self._t_last = now
-        if self.tty:
-            if now - self._last_draw >= 0.1 or self.done >= self.total:
-                self._draw()
-                self._last_draw = now
-        else:
-            decile = self._decile()
-            if decile > self._last_decile or now - self._last_line >= self.interval:
-                self._line(now)
-            self._last_decile = decile
-
-    def _draw(self) -> None:
-        width = 24
-        filled = (width * self.done) // self.total if self.total else width
-        bar = "#" * filled + "-" * (width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {self._text()}\x1b[K")
-        self.stream.flush()
+        if self._bar is not None:
+            if status != "ok":
+                self._bar.set_postfix_str(self._bad(), refresh=False)
+            self._bar.update(n)
+            return
+        decile = self._decile()
+        if decile > self._last_decile or now - self._last_line >= self.interval:
+            self._line(now)
+        self._last_decile = decile
 
     def _line(self, now: float) -> None:
-        self.stream.write(f"{self.label}: {self._text()}\n")
+        rate = self.rate
+        # elapsed 0 makes tqdm print "?" rather than a rate of its own from the start
+        elapsed = (self._t_last - self._t_first) if rate else 0.0
+        text = tqdm.format_meter(self.done, self.total, elapsed, prefix=self.label,
+                                 unit="run", rate=rate, postfix=self._bad() or None,
+                                 bar_format=LINE_FORMAT, initial=self.initial)
+        self.stream.write(text + "\n")
         self.stream.flush()
         self._last_line = now
 
     def close(self) -> None:
         """Finish the bar (newline) or write the last plain line."""
-        if self.tty:
-            self._draw()
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
         elif self._last_decile < 10 or self.done == self.initial:
             self._line(time.monotonic())
