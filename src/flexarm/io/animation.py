@@ -49,15 +49,17 @@ DPI = 100
 N_STATIONS = 41        # beam points drawn
 TRACE_PLAYBACK_S = 0.5  # the tip trace spans this much playback time
 TRACE_POINTS = 50
-PANEL_BINS = 300       # min/max pairs per inset curve: about one per pixel column
+PANEL_BINS = 120       # min/max pairs per inset curve: one per 2 of its ~230 pixel columns
 
 
 def _envelope(t, y, bins):
     """(t, y) cut to the min and the max of each of ``bins`` runs of samples, in time order.
 
-    The inset panels are some 230 pixels wide: drawing 5000 samples a frame cost more than
-    the arm itself, and a plain decimation would alias the torque, which can alternate
-    from sample to sample; the envelope keeps every extreme.
+    The inset panels are some 230 pixels wide. Drawing all 5000 samples a frame cost more
+    than the arm itself, and a plain decimation would alias the torque, which can
+    alternate from sample to sample; the envelope keeps every extreme. Fewer bins than
+    pixel columns, because Agg's cost for a zigzag that overlaps itself grows faster than
+    its length (a chattering torque: 7.9 ms a frame at 300 bins, 2.3 ms at 120).
     """
     n = len(t)
     k = int(np.ceil(n / bins))
