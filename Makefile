@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: demo test bench lint install clean
+.PHONY: demo test bench lint install clean readme-img
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,6 +18,10 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/flexarm reproduce --out $(OUT)
+
+# the README's animation is reproduce's own (not drawn by hand)
+readme-img: demo
+	cp $(OUT)/animation_sine.gif docs/img/animation_sine.gif
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
