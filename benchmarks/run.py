@@ -9,6 +9,7 @@ a 2-core machine, most of it the two ``flexarm reproduce`` subprocesses.
 """
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -35,7 +36,9 @@ TS = PAPER["sample_time"]
 DESIGN = fa.design_flexible(fa.ArmModel(n_modes=2), PAPER["sample_time"])
 R_FAST = DESIGN.R
 TARGETS = {"speedup_vs_reference": 50.0, "real_time_factor": 100.0,
-           "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0}
+           "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0,
+           # an animation of a 5 s run at 25 fps renders faster than it plays
+           "animate_5s_25fps_s": 5.0}
 
 
 def stats(ts):
@@ -331,6 +334,9 @@ def bench_cli(do_reproduce, modes_reps=3):
             out["reproduce"] = {"cold": cold, "warm": warm, "cache_index_files": n_cache,
                                 "reps": 1,
                                 "jit_cost_s": cold["wall_s"] - warm["wall_s"]}
+            with contextlib.suppress(OSError, ValueError, KeyError):
+                warm_metrics = json.loads((tmp / "warm" / "metrics.json").read_text())
+                out["reproduce"]["animations"] = warm_metrics["animations"]
     return out
 
 
@@ -368,6 +374,31 @@ def bench_memory():
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+# --- 7: flexarm animate ---------------------------------------------------------------------
+def bench_animation(reps, dur=5.0, fps=25.0):
+    """``animate`` of the re-tuned closed loop (5 s at 25 fps: 125 frames), GIF and MP4."""
+    from flexarm.io.animation import SIZE_PX, animate
+
+    model = fa.ArmModel(n_modes=2)
+    res = fa.simulate(fa.FlexiblePlant(model), composite(model), dur, disturbance(),
+                      x0=on_reference_state(model))
+    cols = res.columns()
+    out = {"simulated_s": dur, "fps": fps, "size_px": list(SIZE_PX)}
+    try:
+        import imageio_ffmpeg  # noqa: F401
+
+        fmts = ("gif", "mp4")
+    except ImportError:
+        fmts = ("gif",)
+    with tempfile.TemporaryDirectory(prefix="flexarm-bench-") as tmp:
+        for fmt in fmts:
+            path = Path(tmp) / f"arm.{fmt}"
+            info, st = timed(lambda path=path: animate(model, cols, path, fps), reps)
+            out[fmt] = {**st, "frames": info.frames, "bytes": path.stat().st_size,
+                        "ms_per_frame": st["median_s"] / info.frames * 1e3}
+    return out
+
+
 # --- report --------------------------------------------------------------------------------
 def fmt_t(st, scale=1.0, unit="s", spec=".4g"):
     return (f"{st['median_s'] * scale:{spec}} {unit} "
@@ -393,6 +424,9 @@ def report(r):
         "cost no worse than linear in n after the step size":
             mo["no_worse_than_linear_after_step"],
     }
+    an = r["animation"]
+    tg["animate 5 s at 25 fps (GIF) <= 5 s"] = (an["gif"]["median_s"]
+                                                 <= TARGETS["animate_5s_25fps_s"])
     if "reproduce" in cli:
         rp = cli["reproduce"]
         tg["reproduce <= 20 s cold"] = (rp["cold"]["returncode"] == 0
@@ -418,6 +452,8 @@ def report(r):
             "per-substep cost / n: " + ", ".join(
                 f"{v:.2f}" for v in mo["per_substep_us_per_mode"]) + " us",
     }
+    vals["animate 5 s at 25 fps (GIF) <= 5 s"] = (f"{an['gif']['median_s']:.2f} s "
+                                                   f"({an['gif']['frames']} frames)")
     if "reproduce" in cli:
         vals["reproduce <= 20 s cold"] = f"{cli['reproduce']['cold']['wall_s']:.1f} s"
         vals["reproduce <= 8 s warm"] = f"{cli['reproduce']['warm']['wall_s']:.1f} s"
@@ -514,6 +550,11 @@ def report(r):
               f"| `flexarm reproduce`, warm cache | {rp['warm']['wall_s']:.1f} | "
               f"{rp['warm']['cpu_s']:.1f} | {rp['warm']['returncode']} |", "",
               f"JIT cost of `reproduce` (cold - warm wall): {rp['jit_cost_s']:.1f} s."]
+    if "reproduce" in cli and cli["reproduce"].get("animations"):
+        L += ["", "Of the warm `reproduce`, its two GIFs (`report.md`, 'Animations'): "
+              + ", ".join(f"{k} {v['frames']} frames at {v['fps']:g} fps in "
+                          f"{v['render_s']:.2f} s" for k, v in
+                          cli["reproduce"]["animations"].items()) + "."]
     L += ["", f"`flexarm modes` imports numba: {md['numba_imported']}; numba cache index files "
           f"it wrote into the empty cache: {md['cache_files_written']} (no JIT cost when 0); "
           f"`import numba` alone takes {cli['numba_import_s']:.2f} s here.",
@@ -527,6 +568,20 @@ def report(r):
               f"{mem['tracemalloc_retained_MB']:.1f} MB); max RSS {mem['maxrss_before_MB']:.0f} "
               f"MB before, {mem['maxrss_after_MB']:.0f} MB after (growth "
               f"{mem['maxrss_growth_MB']:.1f} MB), in a fresh subprocess."]
+    L += ["", "## Animation: `flexarm animate`", "",
+          f"The closed loop above, {an['simulated_s']:g} s drawn at {an['fps']:g} fps, "
+          f"{an['size_px'][0]} x {an['size_px'][1]} px: the arm, its trace and the two insets "
+          "blitted over a background drawn once (`flexarm.io.animation`). Wall time of "
+          "`animate` (set-up, every frame, encoding, the atomic write).", "",
+          "| format | frames | wall, median [min, max] | per frame | file |",
+          "|---|---|---|---|---|"]
+    for fmt in ("gif", "mp4"):
+        if fmt in an:
+            a = an[fmt]
+            L.append(f"| {fmt.upper()} | {a['frames']} | {fmt_t(a, spec='.3g')} | "
+                     f"{a['ms_per_frame']:.1f} ms | {a['bytes'] / 1e6:.2f} MB |")
+    if "mp4" not in an:
+        L.append("\nMP4 not measured: imageio-ffmpeg is not installed.")
     L.append("")
     return "\n".join(L)
 
@@ -548,6 +603,7 @@ def main(argv=None):
                 ("rhs_profile", bench_rhs_profile),
                 ("step", bench_step),
                 ("memory", bench_memory),
+                ("animation", lambda: bench_animation(2 if a.quick else 3)),
                 ("cli", lambda: bench_cli(not a.quick))]
     for key, fn in sections:
         t0 = time.perf_counter()
