@@ -195,3 +195,26 @@ def test_a_failed_animation_keeps_the_previous_file(run_dir, tmp_path, capsys):
     assert main(["animate", str(run_dir), "--out", str(out), "--speed", "0.01",
                  "--fps", "50"]) == 2
     assert out.read_bytes() == b"old"
+
+
+def test_an_interrupted_mp4_leaves_no_file_and_no_ffmpeg(run, tmp_path, monkeypatch):
+    pytest.importorskip("imageio_ffmpeg")
+    import psutil
+
+    model, columns = run
+    anim = ArmAnimation(model, columns, fps=5.0)
+    real = anim.render
+
+    def render(i):
+        if i == 10:
+            raise KeyboardInterrupt
+        return real(i)
+
+    monkeypatch.setattr(anim, "render", render)
+    before = {p.pid for p in psutil.Process().children()}
+    with pytest.raises(KeyboardInterrupt):
+        anim.save(tmp_path / "arm.mp4")
+    assert not list(tmp_path.iterdir())
+    left = [p for p in psutil.Process().children() if p.pid not in before]
+    assert not [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    anim.close()

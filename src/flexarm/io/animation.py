@@ -14,6 +14,7 @@ stores each frame as its change from the last one.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import subprocess
 import time
@@ -393,10 +394,14 @@ class ArmAnimation:
             try:
                 for i in range(self.n_frames):
                     proc.stdin.write(self.render(i).tobytes())
-                proc.stdin.close()
             except BrokenPipeError:
-                pass
+                pass  # ffmpeg stopped early: its own message follows
+            except BaseException:
+                proc.kill()  # interrupted: no half-encoded file, no ffmpeg left waiting
+                raise
             finally:
+                with contextlib.suppress(OSError):
+                    proc.stdin.close()
                 err = proc.stderr.read().decode(errors="replace").strip()
                 rc = proc.wait()
             if rc:
