@@ -30,8 +30,8 @@ from .sim import Disturbance, FlexiblePlant, RigidPlant, run_metrics, simulate
 
 __all__ = ["reproduce", "PAPER", "ANIMATION_FPS"]
 
-#: frames per second of the report's animations (full run, --quick): 15 fps keeps the
-#: two GIFs to about 135 frames, some 2 s of a ~7 s warm run (docs/architecture.md)
+#: frames per second of the report's animations (full run, --quick): at 15 fps the two
+#: GIFs are 135 frames, about 2 s of a 7 s warm run (benchmarks/results.md)
 ANIMATION_FPS = (15.0, 5.0)
 
 PAPER = {"lambda": 70.0, "rho": 2.0, "disturbance_amplitude": 20.0, "disturbance_frequency": 1.0,
