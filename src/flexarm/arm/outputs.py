@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .quadrature import slope_integral
+
 __all__ = ["OUTPUTS", "tip_deflection", "root_strain", "surface_strain", "tip_position",
-           "tip_acceleration", "deflection", "output_function"]
+           "tip_acceleration", "deflection", "beam_position", "output_function"]
 
 #: the outputs a rig has sensors for (plus the tip deflection), in the order of
 #: :func:`output_function`'s default
@@ -109,8 +111,29 @@ def tip_acceleration(model, x, tau_M=0.0, tau_J=0.0):
 
 
 def deflection(model, x, xs) -> np.ndarray:
-    """Beam deflection u(x_s) at stations xs (m) for state x."""
-    return np.asarray(x)[2:2 + model.n_modes] @ model.modes.shape(xs)
+    """Beam deflection u(x_s) at stations xs (m) for state x, shape (...,) + xs.shape."""
+    return _q(model, x) @ model.modes.shape(xs)
+
+
+def beam_position(model, x, xs) -> np.ndarray:
+    """Plane coordinates (X, Y) of the beam at stations xs (m), shape (..., len(xs), 2).
+
+    A beam point at x_s lies at (x_s + s(x_s), u(x_s)) in the hub frame, turned by
+    theta_J.  For both stiffened models s(x_s) = -q^T D(x_s) q / 2 is the foreshortening
+    (``D`` of :func:`flexarm.arm.quadrature.slope_integral`), so the station x_s = L is
+    :func:`tip_position` (to rounding); the other models keep s = 0, as their tip does.
+    """
+    x = np.asarray(x, dtype=float)
+    xs = np.atleast_1d(np.asarray(xs, dtype=float))
+    q = _q(model, x)
+    u = deflection(model, x, xs)
+    ax = np.broadcast_to(xs, u.shape)
+    if model.nonlinearity in ("stiffened", "stiffened_second_order"):
+        D = slope_integral(model.modes, xs)
+        ax = ax - 0.5 * np.einsum("...i,pij,...j->...p", q, D, q)
+    th = x[..., 1, None]
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([ax * c - u * s, ax * s + u * c], axis=-1)
 
 
 def output_function(model, names=OUTPUTS, strain_position: float = 0.0):
