@@ -398,20 +398,10 @@ def reproduce(out: Path, quick: bool = False) -> dict:
     _animation_section(out, lines, metrics, runs, ANIMATION_FPS[1 if quick else 0])
     metrics["elapsed_s"] = time.perf_counter() - t0
     write_json(out / "metrics.json", metrics)
-    write_text(out / "settings.toml", dumps_toml(_clean(settings)) + "\n")
+    write_text(out / "settings.toml", dumps_toml(settings) + "\n")
     write_text(out / "report.md", "\n".join(lines) + "\n")
     print(f"report written to {out / 'report.md'} ({metrics['elapsed_s']:.1f} s)")
     r = metrics["rigid"]
     print(f"  rigid SMC  max|e| = {_fmt(r['smc']['max_abs_error_deg'])} deg, "
           f"fuzzy SMC max|e| = {_fmt(r['fsmc']['max_abs_error_deg'])} deg")
     return metrics
-
-
-def _clean(d):
-    if isinstance(d, dict):
-        return {k: _clean(v) for k, v in d.items() if v is not None}
-    if isinstance(d, list | tuple):
-        return [_clean(v) for v in d]
-    if isinstance(d, np.generic):
-        return d.item()
-    return d

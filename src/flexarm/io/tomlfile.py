@@ -5,6 +5,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 
 from ..errors import ConfigError
@@ -24,19 +25,24 @@ def load_toml(path) -> dict:
 
 
 def _without_none(data, key=""):
-    """``data`` without the keys whose value is None; a None in a list is an error.
+    """``data`` without the keys whose value is None, numpy values as Python ones; a None
+    in a list is an error.
 
     TOML has no null.  In flexarm's settings None means "not set, take the default"
     (``controller.slow.s_gain``, the designed fuzzy gains before the design), and a key
     left out reads back as exactly that, so the resolved settings run again as written.
     """
     if isinstance(data, dict):
-        return {k: _without_none(v, f"{key}.{k}" if key else str(k))
+        return {str(k): _without_none(v, f"{key}.{k}" if key else str(k))
                 for k, v in data.items() if v is not None}
+    if isinstance(data, np.ndarray):
+        data = data.tolist()
     if isinstance(data, list | tuple):
         if any(v is None for v in data):
             raise ValueError(f"{key} holds a None, which TOML cannot write")
         return [_without_none(v, key) for v in data]
+    if isinstance(data, np.generic):
+        return data.item()
     return data
 
 

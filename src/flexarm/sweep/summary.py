@@ -59,15 +59,8 @@ def _params_text(params: dict) -> str:
     return ", ".join(f"{k} = {_fmt(v)}" for k, v in params.items())
 
 
-def _drop_none(d):
-    if isinstance(d, dict):
-        return {k: _drop_none(v) for k, v in d.items() if v is not None}
-    return d
-
-
 def case_scenario(plan, params: dict, index: int) -> str:
     """The ready-to-run scenario TOML of one point (raises if it cannot be resolved)."""
-    from ..io.files import jsonable
     from ..io.tomlfile import dumps_toml
     from ..scenario import build, resolve
 
@@ -80,7 +73,7 @@ def case_scenario(plan, params: dict, index: int) -> str:
                                "model, [controller.model].")
     head = (f"# Sweep point {index} of {plan.scenario_path.name}: {_params_text(params)}\n"
             "# every setting resolved; run it with: flexarm simulate THIS_FILE --out DIR\n")
-    return head + dumps_toml(jsonable(_drop_none(settings))) + "\n"
+    return head + dumps_toml(settings) + "\n"
 
 
 def _write_csv(path: Path, plan, rows) -> None:
