@@ -84,6 +84,8 @@ class _Compiled(Controller):
         self._ctab = np.zeros((0, 2))
         self._grid = np.linspace(-ck.OUT_UNIVERSE, ck.OUT_UNIVERSE, _GRID_POINTS)
         self._ref_kernel = None
+        self._blocks = None
+        self._work = None
 
     def reset(self) -> None:
         self._cs[:] = 0.0
@@ -97,21 +99,40 @@ class _Compiled(Controller):
         """The linear block and feedforward tables of the compiled loop
         (:func:`flexarm.control.kernel.block_step`): none for a plain law, which reads
         the ideal measured state."""
-        ns = self.model.layout.size
-        return (np.zeros((0, 0)), np.zeros((0, ns)), np.zeros(0), np.zeros((0, 0)),
-                np.zeros((0, ns)), np.zeros(0), np.zeros(0), np.zeros((0, ns)),
-                np.zeros((0, ns)), 0.0)
+        if self._blocks is None:
+            ns = self.model.layout.size
+            self._blocks = (np.zeros((0, 0)), np.zeros((0, ns)), np.zeros(0),
+                            np.zeros((0, 0)), np.zeros((0, ns)), np.zeros(0), np.zeros(0),
+                            np.zeros((0, ns)), np.zeros((0, ns)), 0.0)
+        return self._blocks
 
-    def step(self, t: float, y) -> float:
+    @property
+    def _reads_ideal(self) -> bool:
+        return getattr(self, "measurement", None) is None or self.measurement.ideal
+
+    def step(self, t: float, z) -> float:
+        """Torque (N m) held from time t (s), from the measurement z (the state for a
+        plain law), sample by sample: the compiled code of flexarm's loop,
+        :func:`flexarm.control.kernel.block_step`; the sample index is round(t / Ts)."""
         if self._ref_kernel is None:
             self._ref_kernel = self.reference.kernel()
             self._ref_buf = np.empty(3)
         rp, rtab = self._ref_kernel
         buf = self._ref_buf
         ck.reference_value(float(t), rp, rtab, buf)
-        return ck.control_step(float(t), np.asarray(y, dtype=float), buf[0], buf[1], buf[2],
-                               self._cp, self._cs, self._kf, self._aq, self._ctab, self._grid,
-                               ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
+        z = np.ascontiguousarray(z, dtype=float)
+        blocks = self.blocks()
+        nz = blocks[1].shape[1]
+        if z.shape != (nz,):
+            raise ConfigError(f"measurement has {z.size} values; the controller reads {nz}")
+        ns = self.model.layout.size
+        y = z if self._reads_ideal else np.full(ns, np.nan)
+        if self._work is None:
+            self._work = np.empty(nz + blocks[3].shape[0] + blocks[5].shape[0] + ns)
+        k = int(round(float(t) / self.sample_time))
+        return ck.block_step(float(t), k, z, y, buf[0], buf[1], buf[2], self._cp, self._cs,
+                             self._kf, self._aq, self._ctab, self._grid, ck.RULES,
+                             ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, *blocks, self._work)
 
     @property
     def reads_state(self) -> bool:

@@ -121,8 +121,6 @@ class LinearController(_Compiled):
         else:
             self._cp[ck.CP_CODE] = ck.SLOW_NONE
         self._xc = np.zeros(m)
-        self._work = np.empty(nz + self.C.shape[0] + m + ns)
-        self._nz = nz
         self.reset()
 
     @classmethod
@@ -175,27 +173,6 @@ class LinearController(_Compiled):
     def blocks(self):
         return (self.A, self.B, self.Bw, self.C, self.D, self._xc, self._tff, self._zref,
                 self._xref, 0.0 if self.torque_limit is None else self.torque_limit)
-
-    def step(self, t: float, z) -> float:
-        """Torque (N m) from the measurement vector z at time t (s), sample by sample.
-
-        The same compiled code as flexarm's loop; the sample index is round(t / Ts).
-        """
-        if self._ref_kernel is None:
-            self._ref_kernel = self.reference.kernel()
-            self._ref_buf = np.empty(3)
-        rp, rtab = self._ref_kernel
-        buf = self._ref_buf
-        ck.reference_value(float(t), rp, rtab, buf)
-        z = np.ascontiguousarray(z, dtype=float)
-        if z.shape != (self._nz,):
-            raise ConfigError(f"measurement has {z.size} values; the controller reads "
-                              f"{self._nz}")
-        y = z if self.measurement.ideal else np.full(self.model.layout.size, np.nan)
-        k = int(round(float(t) / self.sample_time))
-        return ck.block_step(float(t), k, z, y, buf[0], buf[1], buf[2], self._cp, self._cs,
-                             self._kf, self._aq, self._ctab, self._grid, ck.RULES,
-                             ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, *self.blocks(), self._work)
 
     def settings(self) -> dict:
         d = {"type": self.name, "states": int(self.A.shape[0]),
