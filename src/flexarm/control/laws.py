@@ -126,6 +126,12 @@ class _Compiled(Controller):
         if z.shape != (nz,):
             raise ConfigError(f"measurement has {z.size} values; the controller reads {nz}")
         ns = self.model.layout.size
+        if blocks[3].shape[0] == 0 and blocks[6].shape[0] == 0:
+            # no linear block and no feedforward: block_step is the law alone, to the bit;
+            # calling it directly halves numba's dispatch cost (fewer arguments to type)
+            return ck.control_step(float(t), z, buf[0], buf[1], buf[2], self._cp, self._cs,
+                                   self._kf, self._aq, self._ctab, self._grid, ck.RULES,
+                                   ck.OUT_CENTRES, ck.OUT_HALF_WIDTH)
         y = z if self._reads_ideal else np.full(ns, np.nan)
         if self._work is None:
             self._work = np.empty(nz + blocks[3].shape[0] + blocks[5].shape[0] + ns)
