@@ -24,7 +24,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import linear, outputs
+from . import kernel, linear, outputs
 from .link import Link, make_link
 from .modes import ModeSet, clamped_mass_modes
 from .parameters import TABLE_I, ArmParameters
@@ -111,6 +111,42 @@ class ArmModel:
         """(pb, pS), V_4 for the compiled kernel (``ForeshortenedLink.kernel_bending``);
         both empty unless ``"stiffened"``."""
         return self.link.kernel_bending
+
+    def kernel_arrays(self, rigid: bool = False):
+        """(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm): the model packed for the
+        compiled kernels of :mod:`flexarm.arm.kernel` (``rigid``: the slow model, eq. 22).
+
+        ``pm``, ``pphi``, ``pD`` are the mass points of the ``"stiffened"`` model
+        (:attr:`ArmModel.kernel_points`; empty otherwise), ``pb``, ``pS`` its quartic
+        bending energy (:attr:`ArmModel.kernel_bending`: bending points or their
+        compressed form, one of them empty; both empty otherwise) and ``wk`` the kernel's
+        scratch space, ``nm`` the size marker (``flexarm.arm.kernel.size_marker``).  Build one
+        tuple per simulation: the kernel writes into ``wk``.
+        """
+        m = self
+        p = m.params
+        n = m.n_modes
+        sp = np.zeros(kernel.SP_SIZE)
+        sp[kernel.SP_JM] = p.motor_inertia
+        sp[kernel.SP_K] = p.gear_stiffness
+        sp[kernel.SP_N] = p.gear_ratio
+        sp[kernel.SP_I0] = m.I0
+        sp[kernel.SP_CJ] = p.joint_damping
+        sp[kernel.SP_CM] = p.motor_damping
+        sp[kernel.SP_MS] = m.slow_inertia
+        sp[kernel.SP_RIGID] = 1.0 if rigid else 0.0
+        sp[kernel.SP_HH] = float(m.h @ m.h)
+        exact = m.foreshortened and not rigid
+        sp[kernel.SP_EXACT] = 1.0 if exact else 0.0
+        if exact:
+            pm, pphi, pD = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_points)
+            pb, pS = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_bending)
+        else:
+            pm, pphi, pD = np.zeros(0), np.zeros((0, n)), np.zeros((0, n, n))
+            pb, pS = np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
+        return (sp, m.h.copy(), m.omega2.copy(), m.modal_c.copy(),
+                np.ascontiguousarray(m.C), pm, pphi, pD, pb, pS,
+                np.zeros(kernel.scratch_size(n)), kernel.size_marker(n))
 
     # --- structure ----------------------------------------------------------------
     def _split(self, x):

@@ -73,7 +73,7 @@ def tip_position(model, x) -> np.ndarray:
                     axis=-1)
 
 
-def tip_acceleration(model, x, tau_M=0.0, tau_J=0.0):
+def tip_acceleration(model, x, tau_M=0.0, tau_J=0.0, acc=None):
     r"""Inertial acceleration of the tip normal to the beam there, m/s^2: what a tip
     accelerometer reads (planar motion, no gravity).
 
@@ -83,13 +83,15 @@ def tip_acceleration(model, x, tau_M=0.0, tau_J=0.0):
     centripetal parts.  Its component along the unit normal :math:`(-b', a')/|(a', b')|`
     of the tip's tangent (module docstring) is returned; at rest it is
     :math:`L\ddot\theta_J + \ddot u(L)`.  The accelerations come from the model itself at
-    the held torques ``tau_M`` (motor, N m) and ``tau_J`` (on the joint, N m).  One state
-    at a time (the dynamics are evaluated once per call).
+    the held torques ``tau_M`` (motor, N m) and ``tau_J`` (on the joint, N m), or are
+    given as ``acc`` (ddtheta_M, ddtheta_J, ddq: a planned trajectory's).  One state at a
+    time.
     """
     x = np.asarray(x)
     n = model.n_modes
     nd = n + 2
-    acc = model.accelerations(x, tau_M, tau_J)
+    if acc is None:
+        acc = model.accelerations(x, tau_M, tau_J)
     q, dq, ddq = x[2:nd], x[nd + 2:], acc[2:]
     dth, ddth = x[nd + 1], acc[1]
     tip, slope = model.modes.tip, model.modes.tip_slope

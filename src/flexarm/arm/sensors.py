@@ -101,7 +101,7 @@ class Sensor:
     def labels(self, model) -> list[str]:
         return model.layout.names()
 
-    def exact(self, model, x, tau_M=0.0):
+    def exact(self, model, x, tau_M=0.0, acc=None):
         return np.asarray(x).copy()
 
     def linearize(self, model, x0=None, tau_M: float = 0.0):
@@ -262,8 +262,9 @@ class SensorSet:
         return any(c.kind == "accelerometer" for c in self.channels)
 
     # --- the measurement ------------------------------------------------------------
-    def exact(self, model, x, tau_M=0.0):
-        """Noise-free measurement of state x on ``model`` under the held torque tau_M.
+    def exact(self, model, x, tau_M=0.0, acc=None):
+        """Noise-free measurement of state x on ``model`` under the held torque tau_M (or
+        with the accelerations ``acc`` given, for the accelerometer).
 
         Works on complex input (complex step)."""
         x = np.asarray(x)
@@ -276,7 +277,7 @@ class SensorSet:
             elif c.kind == "strain_gauge":
                 out.append(outputs.surface_strain(model, x, c.position))
             else:
-                out.append(outputs.tip_acceleration(model, x, tau_M))
+                out.append(outputs.tip_acceleration(model, x, tau_M, acc=acc))
         return np.array(out, dtype=np.result_type(x, tau_M, float))
 
     def quantize(self, y) -> np.ndarray:

@@ -30,39 +30,10 @@ class _Plant:
         return self.model.layout.size
 
     def arrays(self):
-        """(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm) for the compiled kernels.
+        """The plant arrays of the compiled kernels (:meth:`ArmModel.kernel_arrays`).
 
-        ``pm``, ``pphi``, ``pD`` are the mass points of the ``"stiffened"`` model
-        (:attr:`ArmModel.kernel_points`; empty otherwise), ``pb``, ``pS`` its quartic
-        bending energy (:attr:`ArmModel.kernel_bending`: bending points or their
-        compressed form, one of them empty; both empty otherwise) and ``wk`` the kernel's
-        scratch space, ``nm`` the size marker (``flexarm.arm.kernel.size_marker``).  Build one
-        tuple per simulation: the kernel writes into ``wk``.
-        """
-        m = self.model
-        p = m.params
-        n = m.n_modes
-        sp = np.zeros(pk.SP_SIZE)
-        sp[pk.SP_JM] = p.motor_inertia
-        sp[pk.SP_K] = p.gear_stiffness
-        sp[pk.SP_N] = p.gear_ratio
-        sp[pk.SP_I0] = m.I0
-        sp[pk.SP_CJ] = p.joint_damping
-        sp[pk.SP_CM] = p.motor_damping
-        sp[pk.SP_MS] = m.slow_inertia
-        sp[pk.SP_RIGID] = 1.0 if self.rigid else 0.0
-        sp[pk.SP_HH] = float(m.h @ m.h)
-        exact = m.foreshortened and not self.rigid
-        sp[pk.SP_EXACT] = 1.0 if exact else 0.0
-        if exact:
-            pm, pphi, pD = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_points)
-            pb, pS = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_bending)
-        else:
-            pm, pphi, pD = np.zeros(0), np.zeros((0, n)), np.zeros((0, n, n))
-            pb, pS = np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
-        return (sp, m.h.copy(), m.omega2.copy(), m.modal_c.copy(),
-                np.ascontiguousarray(m.C), pm, pphi, pD, pb, pS,
-                np.zeros(pk.scratch_size(n)), pk.size_marker(n))
+        Build one tuple per simulation: the kernel writes into its scratch space."""
+        return self.model.kernel_arrays(self.rigid)
 
     def rhs(self, t, x, tau_m, disturbance=None):
         """dx/dt through the compiled kernel (for tests and solve_ivp references)."""

@@ -1,0 +1,780 @@
+r"""Model-based feedforward from the full nonlinear model: exact inverse dynamics of a
+prescribed hub path, periodic orbits, and planned hub paths.
+
+Inverse dynamics
+----------------
+With the hub angle :math:`\theta^*(t)` prescribed, the beam rows of the equations of
+motion are an ODE in :math:`z = (q, \dot q)` driven by the hub's motion, and the hub row
+gives the torque the gear must transmit, :math:`F = K\delta + c_J\dot\delta`.  Both come
+from the plant's own compiled right-hand side (:mod:`flexarm.control.plan_kernel`), so
+every link model of :mod:`flexarm.arm.link` has its exact inverse.  Then
+:math:`\delta = F/K` (for :math:`c_J = 0`; with gear damping the quasi-static series
+:math:`\delta = F/K - c_J\dot F/K^2 + c_J^2\ddot F/K^3`, valid while
+:math:`c_J\omega/K \ll 1`), :math:`\theta_M = N(\theta^* + \delta)` and
+
+.. math::
+
+    \tau_M = J_M N(\ddot\theta^* + \ddot\delta) + F/N + c_M N(\dot\theta^* + \dot\delta).
+
+The beam ODE is integrated by RK4 at :math:`\omega_b h \le 0.05` (:math:`\omega_b` the
+fastest hub-held beam frequency): 4 steps per ms at n = 2.  :math:`\dot F, \ddot F` are
+central differences on that grid; the term :math:`J_M N\ddot F/K` they feed is about
+5e-4 of the torque.  The paths are :math:`C^4` (:math:`\tau_M` contains
+:math:`\theta^{*(4)}` through the gear twist), so the torque is continuous.
+
+Zero-order hold
+---------------
+The table entry of sample k is the average of the continuous torque over
+:math:`[t_k, t_k + T_s)` (composite Simpson on the RK4 grid): the impulse of every hold
+interval is exact, so the held plant's rigid rate does not drift and there is no
+half-sample lag (a point sample at :math:`t_k` leaves 0.36 deg on the paper's sine).
+The torque is planned for :math:`\theta^* - T_s^2\ddot\theta^*/12`
+(:class:`HoldCompensated`), which removes the :math:`O(T_s^2)` offset the average leaves
+at the samples; the reference state stays on :math:`\theta^*`.  No exact discrete inverse
+exists in bounded form: the sampled arm has sampling zeros on or outside the unit circle.
+
+Planned paths
+-------------
+* :func:`periodic_orbit`: Newton on the period map of the beam under an exactly periodic
+  hub motion (shooting; finite-difference monodromy on the compiled integrator).
+* :func:`start_from_rest` and :func:`rest_to_rest`: on a transition :math:`[t_a, t_b]`
+  the hub path is the degree-9 Hermite polynomial that matches position and four
+  derivatives at both ends, plus correction terms
+  :math:`s_j(1 - u^2)^5 P_l(u)\{\cos,\sin\}(\omega_i(t - t_m))` that keep those end
+  conditions (:class:`TransitionPiece`).  Their 2 n k coefficients are solved by Newton
+  so that the beam of each of k design models (payloads) reaches its target at
+  :math:`t_b`: rest, or its own periodic orbit.  The rules behind every setting are in
+  ``docs/rig.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.polynomial.legendre as leg
+
+from ..errors import ConfigError, DesignError
+from . import plan_kernel
+from .lti import Feedforward
+
+__all__ = ["SinePath", "ConstantPath", "PolyPiece", "PiecewisePath", "HoldCompensated",
+           "TransitionPiece", "path_from_reference", "HubDrivenBeam", "FeedforwardPlan",
+           "inverse_dynamics", "Orbit", "periodic_orbit", "TransitionPlan", "rest_to_rest",
+           "start_from_rest", "chebyshev_payloads", "TORQUE_LIMIT", "PLAN_TOLERANCE"]
+
+#: the rig motor's peak torque, N m
+TORQUE_LIMIT = 1.91
+#: hub-path derivatives the inverse needs (the gear twist brings in theta^(4))
+JET_ORDER = 4
+#: the RK4 step of the beam under the hub: omega_b h <= this (local error ~ 3e-9 relative)
+OMEGA_H = 0.05
+#: largest tip amplitude (m) a plan may leave in a design model: 1 um, 1/20 of the
+#: tightest vibration requirement of the rig's tasks (0.02 mm)
+PLAN_TOLERANCE = 1e-6
+
+
+# --- hub paths: jets (theta and its derivatives) at arrays of times ---------------------
+class SinePath:
+    """theta(t) = amplitude sin(2 pi frequency t + phase) + offset; periodic."""
+
+    breaks = ()
+
+    def __init__(self, amplitude=2.0, frequency=1.0, phase=0.0, offset=0.0):
+        self.amplitude, self.frequency = float(amplitude), float(frequency)
+        self.phase, self.offset = float(phase), float(offset)
+        if not (self.frequency > 0 and math.isfinite(self.frequency)):
+            raise ConfigError(f"reference.frequency = {frequency} is out of range: must be "
+                              "> 0 (Hz)")
+        self.period = 1.0 / self.frequency
+
+    def jet(self, t, order=JET_ORDER):
+        t = np.atleast_1d(np.asarray(t, float))
+        w = 2.0 * np.pi * self.frequency
+        ph = w * t + self.phase
+        cyc = (np.sin(ph), np.cos(ph), -np.sin(ph), -np.cos(ph))
+        out = np.array([self.amplitude * w**k * cyc[k % 4] for k in range(order + 1)])
+        out[0] += self.offset
+        return out
+
+    def describe(self):
+        return (f"sine (reference.amplitude = {self.amplitude:g} rad, "
+                f"reference.frequency = {self.frequency:g} Hz)")
+
+
+class ConstantPath:
+    """theta(t) = value: a hold."""
+
+    breaks = ()
+    period = None
+
+    def __init__(self, value):
+        self.value = float(value)
+
+    def jet(self, t, order=JET_ORDER):
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.zeros((order + 1, t.size))
+        out[0] = self.value
+        return out
+
+    def describe(self):
+        return f"hold at {self.value:g} rad"
+
+
+class PolyPiece:
+    """A polynomial on [t0, t0 + T] in Legendre form, u = 2 (t - t0)/T - 1 (continued
+    outside; the Legendre form keeps degree-9 transitions well conditioned)."""
+
+    breaks = ()
+    period = None
+
+    def __init__(self, t0, T, coef):
+        self.t0, self.T = float(t0), float(T)
+        self.coef = np.asarray(coef, float)
+        self._der = [self.coef]
+        for _ in range(JET_ORDER + 2):
+            self._der.append(leg.legder(self._der[-1]))
+
+    def jet(self, t, order=JET_ORDER):
+        t = np.atleast_1d(np.asarray(t, float))
+        u = 2.0 * (t - self.t0) / self.T - 1.0
+        g = 2.0 / self.T
+        return np.array([leg.legval(u, self._der[k]) * g**k for k in range(order + 1)])
+
+    def describe(self):
+        return (f"polynomial of degree {len(self.coef) - 1} on "
+                f"[{self.t0:g}, {self.t0 + self.T:g}] s")
+
+
+class PiecewisePath:
+    """Pieces joined at ``breaks``: piece i holds t in [breaks[i-1], breaks[i]).
+
+    ``label`` names the path in messages (the setting that made it).  A path that is
+    periodic only after a transition is not a periodic reference (``period`` is None).
+    """
+
+    period = None
+
+    def __init__(self, breaks, pieces, label=None):
+        self.breaks = tuple(float(b) for b in breaks)
+        self.pieces = list(pieces)
+        self.label = label
+        if len(self.pieces) != len(self.breaks) + 1:
+            raise ValueError("a piecewise path needs one piece more than breaks")
+
+    def jet(self, t, order=JET_ORDER):
+        t = np.atleast_1d(np.asarray(t, float))
+        idx = np.searchsorted(self.breaks, t, side="right")
+        out = np.empty((order + 1, t.size))
+        for i, piece in enumerate(self.pieces):
+            sel = idx == i
+            if np.any(sel):
+                out[:, sel] = piece.jet(t[sel], order)
+        return out
+
+    def describe(self):
+        return self.label or " then ".join(p.describe() for p in self.pieces)
+
+
+class HoldCompensated:
+    """theta(t) - Ts^2 theta''(t)/12: the path whose held (hold-averaged) torque puts the
+    held plant's hub on theta at the samples, to O(Ts^4).
+
+    With the average torque over each hold, a double integrator's position at the
+    samples is theta + Ts^2/12 (theta'' - theta''(0)): the moment of the held minus the
+    continuous torque over an interval is + Ts^3 u'/12.  A sine stays a sine (amplitude
+    times 1 + (w Ts)^2 / 12) and stays periodic.
+    """
+
+    def __init__(self, path, sample_time):
+        self.inner = path
+        self.Ts = float(sample_time)
+        self.breaks = tuple(getattr(path, "breaks", ()))
+        self.period = getattr(path, "period", None)
+
+    def jet(self, t, order=JET_ORDER):
+        j = self.inner.jet(t, order + 2)
+        return j[:order + 1] - self.Ts**2 / 12.0 * j[2:]
+
+    def describe(self):
+        return self.inner.describe()
+
+
+def path_from_reference(ref):
+    """A hub path from a flexarm reference (Sine, Quintic) or a path (returned as is)."""
+    if hasattr(ref, "jet"):
+        return ref
+    name = type(ref).__name__
+    if name == "Sine":
+        return SinePath(ref.amplitude, ref.frequency, ref.phase, ref.offset)
+    if name == "Quintic":
+        mono = np.polynomial.Polynomial([0, 0, 0, 10.0, -15.0, 6.0])
+        lc = leg.poly2leg(mono(np.polynomial.Polynomial([0.5, 0.5])).coef)
+        lc = lc * (ref.end - ref.start)
+        lc[0] += ref.start
+        return PiecewisePath([ref.t0, ref.t0 + ref.duration],
+                             [ConstantPath(ref.start), PolyPiece(ref.t0, ref.duration, lc),
+                              ConstantPath(ref.end)],
+                             label=f"quintic move of {ref.end - ref.start:g} rad "
+                                   f"(reference.move_duration = {ref.duration:g} s)")
+    raise ConfigError(f"reference.type = {name!r} has no analytic hub path for the "
+                      "feedforward; use a sine, a quintic or a planned move")
+
+
+# --- the beam under a prescribed hub ----------------------------------------------------
+@dataclass
+class BeamRun:
+    """The beam on a grid: times t (m+1,), hub jets (order 3: theta..theta'') on the grid,
+    z (m+1, 2n), the hub torque F (m+1,) and ddq (m+1, n)."""
+
+    t: np.ndarray
+    hub: np.ndarray
+    z: np.ndarray
+    F: np.ndarray
+    ddq: np.ndarray
+
+
+class HubDrivenBeam:
+    """One model's beam under prescribed hub motion (compiled, :mod:`plan_kernel`)."""
+
+    def __init__(self, model):
+        self.model = model
+        self.n = model.n_modes
+        self.arrays = model.kernel_arrays()
+        #: the hub-held beam frequencies (the clamped-mass modes), rad/s
+        self.omega_beam = np.asarray(model.modes.omega, float)
+
+    def step_for(self, span: float) -> tuple[int, float]:
+        """(steps, h) covering ``span`` s with omega_b h <= OMEGA_H."""
+        m = max(1, math.ceil(span * self.omega_beam.max() / OMEGA_H - 1e-9))
+        return m, span / m
+
+    def run_jets(self, t, jets, z0) -> BeamRun:
+        """Integrate over the grid ``t`` (2m+1 half-step times) with hub jets (>= 3, 2m+1)."""
+        m = (t.size - 1) // 2
+        h = (t[-1] - t[0]) / m
+        path = np.ascontiguousarray(jets[:3].T)
+        out_z = np.empty((m + 1, 2 * self.n))
+        out_F = np.empty(m + 1)
+        out_a = np.empty((m + 1, self.n))
+        plan_kernel.beam_under_hub(np.asarray(z0, float), path, h, *self.arrays, out_z,
+                                   out_F, out_a)
+        return BeamRun(t[::2], jets[:, ::2], out_z, out_F, out_a)
+
+    def run(self, path, t0, t1, z0, steps=None, order=2) -> BeamRun:
+        if steps is None:
+            steps, _ = self.step_for(t1 - t0)
+        t = np.linspace(t0, t1, 2 * steps + 1)
+        return self.run_jets(t, path.jet(t, order), z0)
+
+
+# --- inverse dynamics -------------------------------------------------------------------
+@dataclass
+class FeedforwardPlan:
+    """The feedforward of a hub path for one model, per sample of the controller.
+
+    ``tau`` (N,): the torque table (hold averages); ``tau_point`` (N,): the continuous
+    torque at t_k; ``x`` (N, ns): the reference state at t_k; ``dx`` (N, ns): its rate;
+    ``t`` (N,): the sample times.  ``evaluate(ts)``: the continuous torque at the RK4
+    grid times near ts (for open-loop checks through a fine table).
+    """
+
+    model: object
+    path: object
+    sample_time: float
+    t: np.ndarray
+    tau: np.ndarray
+    tau_point: np.ndarray
+    x: np.ndarray
+    dx: np.ndarray
+    grid_t: np.ndarray
+    grid_tau: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    def for_controller(self, sensors, model=None, delay: int = 0, note: str = "") -> Feedforward:
+        """The tables of :class:`flexarm.control.lti.Feedforward`: the torque, the
+        reference state and the reference's own measurement by ``sensors`` (the
+        accelerometer from the reference's accelerations).  With a computation ``delay``
+        of one sample the torque table is read one sample ahead."""
+        model = self.model if model is None else model
+        if sensors.ideal:
+            z = self.x.copy()
+        else:
+            z = np.array([sensors.exact(model, x, acc=dx[model.n_modes + 2:])
+                          for x, dx in zip(self.x, self.dx, strict=True)])
+        tau = self.tau[delay:] if delay else self.tau
+        return Feedforward(tau, self.x, z, note or self.info.get("note", ""))
+
+    def torque_tv(self, t_from=None, t_to=None) -> float:
+        """Total variation per second of the held torque table over [t_from, t_to)."""
+        sel = np.ones(self.t.size, bool)
+        if t_from is not None:
+            sel &= self.t >= t_from - 1e-12
+        if t_to is not None:
+            sel &= self.t < t_to - 1e-12
+        tau = self.tau[sel]
+        span = sel.sum() * self.sample_time
+        return float(np.abs(np.diff(tau)).sum() / span) if span > 0 else 0.0
+
+
+def _check_torque(peak, t_peak, path, limit, margin):
+    if limit is None:
+        return
+    if abs(peak) > limit - margin:
+        extra = f" less {margin:g} N m kept for the feedback" if margin else ""
+        raise ConfigError(f"reference = {path.describe()} cannot be followed: its "
+                          f"feedforward motor torque peaks at {abs(peak):.3g} N m "
+                          f"(t = {t_peak:.3g} s), above controller.torque_limit = "
+                          f"{limit:g} N m{extra}")
+
+
+def _derivatives(F, h):
+    """(F', F'') on a uniform grid: central differences, one-sided second order at ends."""
+    d1 = np.empty_like(F)
+    d2 = np.empty_like(F)
+    d1[1:-1] = (F[2:] - F[:-2]) / (2 * h)
+    d2[1:-1] = (F[2:] - 2 * F[1:-1] + F[:-2]) / h**2
+    d1[0] = (-3 * F[0] + 4 * F[1] - F[2]) / (2 * h)
+    d1[-1] = (3 * F[-1] - 4 * F[-2] + F[-3]) / (2 * h)
+    d2[0] = (2 * F[0] - 5 * F[1] + 4 * F[2] - F[3]) / h**2
+    d2[-1] = (2 * F[-1] - 5 * F[-2] + 4 * F[-3] - F[-4]) / h**2
+    return d1, d2
+
+
+def _drive(model, hub, F, h):
+    """delta and its rates from F, then tau_M, along a grid (module docstring)."""
+    p = model.params
+    N, K, cJ, JM, cM = (p.gear_ratio, p.gear_stiffness, p.joint_damping, p.motor_inertia,
+                        p.motor_damping)
+    dF, ddF = _derivatives(F, h)
+    delta = F / K
+    ddelta = dF / K
+    dddelta = ddF / K
+    if cJ:
+        # c_J ddelta + K delta = F, quasi-statically (c_J omega / K << 1)
+        d3F = np.gradient(ddF, h)
+        d4F = np.gradient(d3F, h)
+        delta = (F - cJ * dF / K + cJ**2 * ddF / K**2) / K
+        ddelta = (dF - cJ * ddF / K + cJ**2 * d3F / K**2) / K
+        dddelta = (ddF - cJ * d3F / K + cJ**2 * d4F / K**2) / K
+    tau = JM * N * (hub[2] + dddelta) + F / N + cM * N * (hub[1] + ddelta)
+    return tau, delta, ddelta, dddelta
+
+
+def _substeps(beam: HubDrivenBeam, Ts: float) -> int:
+    """RK4 steps per sample: even (Simpson) and omega_b h <= OMEGA_H."""
+    m = max(2, math.ceil(Ts * beam.omega_beam.max() / OMEGA_H - 1e-9))
+    return m + (m % 2)
+
+
+def inverse_dynamics(model, path, duration, sample_time=1e-3, z0=None, t0=0.0,
+                     torque_limit=TORQUE_LIMIT, margin=0.0, hold_compensation=True,
+                     note="") -> FeedforwardPlan:
+    """Exact inverse dynamics of a prescribed hub path, sampled for a ZOH controller.
+
+    Parameters
+    ----------
+    model : ArmModel
+        The model the feedforward is computed on (the controller's).
+    path : hub path or flexarm reference (Sine, Quintic)
+    duration : float
+        Length of the table, s (whole samples).
+    sample_time : float
+    z0 : array, optional
+        The beam's state (q, dq) at t0 (default: at rest, straight).  For a planned path
+        the beam starts at rest; on a periodic orbit, give the orbit's state.
+    torque_limit : float or None
+        Peak allowed (the rig's 1.91 N m); None disables the check (a one-line
+        ConfigError names the reference otherwise).
+    margin : float
+        Torque kept for the feedback (N m).
+    hold_compensation : bool
+        Plan the torque for :class:`HoldCompensated` (module docstring).
+    """
+    tic = time.perf_counter()
+    path = path_from_reference(path)
+    Ts = float(sample_time)
+    n_samples = round(duration / Ts)
+    if n_samples < 1:
+        raise ConfigError(f"simulation.duration = {duration} is shorter than one sample")
+    beam = HubDrivenBeam(model)
+    m = _substeps(beam, Ts)
+    steps = n_samples * m
+    t = t0 + Ts * np.arange(2 * steps + 1) / (2 * m)
+    z0 = np.zeros(2 * beam.n) if z0 is None else np.asarray(z0, float)
+    planned = HoldCompensated(path, Ts) if hold_compensation else path
+    run = beam.run_jets(t, planned.jet(t, 2), z0)
+    h = Ts / m
+    tau, delta, ddelta, dddelta = _drive(model, run.hub, run.F, h)
+    # Simpson average over each hold interval (m even sub-intervals)
+    w = np.ones(m + 1)
+    w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+    w /= w.sum()
+    tab = tau[:-1].reshape(n_samples, m)
+    table = tab @ w[:-1] + np.append(tab[1:, 0], tau[-1]) * w[-1]
+    # the reference state at the samples, on the path itself
+    k = np.arange(n_samples) * m
+    hub = path.jet(run.t[k], 2)
+    n, nd = beam.n, beam.n + 2
+    N = model.params.gear_ratio
+    x = np.zeros((n_samples, 2 * nd))
+    dx = np.zeros((n_samples, 2 * nd))
+    x[:, 1], x[:, nd + 1] = hub[0], hub[1]
+    x[:, 0] = N * (hub[0] + delta[k])
+    x[:, nd] = N * (hub[1] + ddelta[k])
+    x[:, 2:nd], x[:, nd + 2:] = run.z[k, :n], run.z[k, n:]
+    dx[:, :nd] = x[:, nd:]
+    dx[:, nd], dx[:, nd + 1] = N * (hub[2] + dddelta[k]), hub[2]
+    dx[:, nd + 2:] = run.ddq[k]
+    i = int(np.argmax(np.abs(tau)))
+    _check_torque(tau[i], run.t[i], path, torque_limit, margin)
+    info = {"peak_torque_Nm": float(abs(tau[i])), "t_peak_s": float(run.t[i]),
+            "hold_compensation": hold_compensation, "substeps": m,
+            "seconds": time.perf_counter() - tic, "note": note}
+    plan = FeedforwardPlan(model, path, Ts, t0 + Ts * np.arange(n_samples), table, tau[k],
+                           x, dx, run.t, tau, info)
+    info["torque_tv_per_s"] = plan.torque_tv()
+    return plan
+
+
+# --- periodic orbit ---------------------------------------------------------------------
+@dataclass
+class Orbit:
+    """The periodic steady state of the beam under an exactly periodic hub motion.
+
+    ``z0`` at ``t0``; ``monodromy`` the period map's Jacobian; ``multipliers`` its
+    eigenvalues (on the unit circle for the undamped arm: the orbit is neutrally stable).
+    """
+
+    model: object
+    path: object
+    t0: float
+    period: float
+    z0: np.ndarray
+    monodromy: np.ndarray
+    multipliers: np.ndarray
+    residual: float
+    iterations: int
+    seconds: float
+
+    def state(self, t: float) -> np.ndarray:
+        """z on the orbit at time t."""
+        T = self.period
+        tt = self.t0 + (t - self.t0) % T
+        if tt == self.t0:
+            return self.z0.copy()
+        return HubDrivenBeam(self.model).run(self.path, self.t0, tt, self.z0).z[-1]
+
+
+def _require_periodic(reference):
+    path = path_from_reference(reference)
+    T = getattr(path, "period", None)
+    if not T:
+        kind = type(reference).__name__.lower()
+        raise ConfigError(f"reference.type = {kind!r} is not periodic: a periodic orbit "
+                          "needs a periodic reference (reference.type = 'sine')")
+    return path, float(T)
+
+
+def _linear_orbit_guess(beam, path, t0):
+    """The hub-held linearised beam's periodic response (exact for the linear model):
+    q'' + Omega^2 q = -h theta''."""
+    if not isinstance(path, SinePath):
+        return np.zeros(2 * beam.n)
+    w = 2 * np.pi * path.frequency
+    ph = w * t0 + path.phase
+    g = beam.model.modes.coupling * path.amplitude * w**2 / (beam.omega_beam**2 - w**2)
+    return np.concatenate([g * np.sin(ph), g * w * np.cos(ph)])
+
+
+def _newton(residual, x0, jac_step, tol, max_iter, what):
+    """Newton with a forward-difference Jacobian and step halving; (x, r, its, rel).
+
+    The Jacobian is kept while each step cuts the residual at least fivefold (a chord
+    method): the residuals here are nearly linear in the unknowns, and a Jacobian costs
+    one integration per unknown (and per design model).
+    """
+    x = np.array(x0, float)
+    r = residual(x)
+    r0 = max(np.linalg.norm(r), 1e-300)
+    it = 0
+    J = None
+    while it < max_iter and np.linalg.norm(r) > tol * r0:
+        if J is None:
+            J = np.empty((r.size, x.size))
+            for j in range(x.size):
+                xp = x.copy()
+                xp[j] += jac_step[j]
+                J[:, j] = (residual(xp) - r) / jac_step[j]
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            raise DesignError(f"{what}: the Newton system is singular (a resonance?)") from None
+        it += 1
+        lam = 1.0
+        while lam >= 1.0 / 64:
+            r_try = residual(x + lam * step)
+            if np.linalg.norm(r_try) < np.linalg.norm(r):
+                break
+            lam *= 0.5
+        else:
+            if J is not None and it > 1:
+                J = None   # a stale Jacobian may be why: try once with a fresh one
+                continue
+            break          # stagnation at the integration noise, or no solution
+        if np.linalg.norm(r_try) > 0.2 * np.linalg.norm(r):
+            J = None
+        x, r = x + lam * step, r_try
+    return x, r, it, float(np.linalg.norm(r) / r0)
+
+
+def periodic_orbit(model, reference, t0=0.0, tol=1e-12, max_iter=20) -> Orbit:
+    """The beam's periodic steady state under the exact periodic hub motion ``reference``.
+
+    A non-periodic reference is refused with a one-line ConfigError; a resonance, where
+    Newton finds no orbit, raises DesignError.
+    """
+    tic = time.perf_counter()
+    path, T = _require_periodic(reference)
+    beam = HubDrivenBeam(model)
+    steps, _ = beam.step_for(T)
+    t = np.linspace(t0, t0 + T, 2 * steps + 1)
+    jets = path.jet(t, 2)
+
+    def G(z):
+        return beam.run_jets(t, jets, z).z[-1] - z
+
+    z_guess = _linear_orbit_guess(beam, path, t0)
+    scale = np.maximum(np.abs(z_guess), 1e-3 * max(np.abs(z_guess).max(), 1e-6))
+    z, r, it, rel = _newton(G, z_guess, 1e-7 * scale, tol, max_iter, "periodic orbit")
+    if rel > 1e-8 and np.linalg.norm(r) > 1e-10 * max(np.linalg.norm(z), 1e-12):
+        raise DesignError(f"no periodic orbit of the beam under the {path.describe()} "
+                          f"(tip mass {model.params.tip_mass:g} kg): Newton stops at "
+                          f"{rel:.2g} of its first residual (a resonance of the undamped "
+                          "arm?)")
+    mono = np.empty((z.size, z.size))
+    for j in range(z.size):
+        e = np.zeros(z.size)
+        e[j] = 1e-7 * scale[j]
+        mono[:, j] = (G(z + e) - G(z - e)) / (2 * e[j])
+    mono += np.eye(z.size)
+    return Orbit(model, path, t0, T, z, mono, np.linalg.eigvals(mono),
+                 float(np.linalg.norm(r)), it, time.perf_counter() - tic)
+
+
+# --- transitions: Hermite base + modal corrections, Newton over several models -----------
+def _hermite_legendre(ja, jb, T, order=JET_ORDER):
+    """Legendre coefficients (u in [-1, 1] over T) of the degree 2 order + 1 polynomial
+    with derivatives 0..order ``ja`` at the start and ``jb`` at the end."""
+    deg = 2 * order + 1
+    A = np.zeros((deg + 1, deg + 1))
+    g = 2.0 / T
+    for j in range(deg + 1):
+        e = np.zeros(deg + 1)
+        e[j] = 1.0
+        for k in range(order + 1):
+            dk = leg.legder(e, k) if k else e
+            A[k, j] = leg.legval(-1.0, dk) * g**k
+            A[order + 1 + k, j] = leg.legval(1.0, dk) * g**k
+    return np.linalg.solve(A, np.concatenate([ja[:order + 1], jb[:order + 1]]))
+
+
+def _bubble(order=JET_ORDER):
+    """Legendre coefficients of (1 - u^2)^(order + 1): zero with its first ``order``
+    derivatives at u = +-1."""
+    bub = np.array([1.0])
+    for _ in range(order + 1):
+        bub = leg.legmul(bub, [2.0 / 3.0, 0.0, -2.0 / 3.0])   # 1 - u^2 = 2/3 (P0 - P2)
+    return bub
+
+
+class TransitionPiece:
+    """theta(t) = base(u) + sum_j c_j b_j(t) on [t0, t0 + T], u = 2 (t - t0)/T - 1.
+
+    b_j(t) = s_j (1 - u^2)^5 P_l(u) trig(omega_i (t - t_mid)), trig = cos or sin: an
+    oscillation at a beam frequency, Legendre-modulated, under a bubble that keeps the
+    base's C^4 end conditions; s_j scales each term to a peak acceleration of 1 rad/s^2
+    so that the Newton columns are comparable.  Terms at the beam's own frequencies make
+    the Newton system nearly block-diagonal by mode (condition ~10, against 1e7 for plain
+    polynomial corrections, which hardly reach the second mode).
+    """
+
+    breaks = ()
+    period = None
+
+    def __init__(self, t0, T, base, omegas, n_poly, c=None):
+        self.t0, self.T = float(t0), float(T)
+        self.tm = self.t0 + 0.5 * self.T
+        self.base = PolyPiece(t0, T, base)
+        self.terms = [(l, float(om), kind) for om in omegas for l in range(n_poly)
+                      for kind in ("cos", "sin")]
+        bub = _bubble()
+        self._pd = []
+        for (l, _, _) in self.terms:
+            e = np.zeros(l + 1)
+            e[l] = 1.0
+            ders = [leg.legmul(bub, e)]
+            for _ in range(JET_ORDER + 2):
+                ders.append(leg.legder(ders[-1]))
+            self._pd.append(ders)
+        self.scale = np.ones(len(self.terms))
+        ts = np.linspace(self.t0, self.t0 + self.T, 4001)
+        self.scale = 1.0 / np.abs(self.term_jets(ts, 2)[:, 2]).max(axis=1)
+        self.c = np.zeros(len(self.terms)) if c is None else np.asarray(c, float)
+
+    def with_coefficients(self, c):
+        new = object.__new__(TransitionPiece)
+        new.__dict__.update(self.__dict__)
+        new.c = np.asarray(c, float)
+        return new
+
+    def term_jets(self, t, order=JET_ORDER):
+        """(terms, order + 1, len(t)): derivatives 0..order of every (scaled) term."""
+        t = np.atleast_1d(np.asarray(t, float))
+        u = 2.0 * (t - self.t0) / self.T - 1.0
+        g = 2.0 / self.T
+        out = np.empty((len(self.terms), order + 1, t.size))
+        for j, ((_, om, kind), ders) in enumerate(zip(self.terms, self._pd, strict=True)):
+            pk = [leg.legval(u, ders[k]) * g**k for k in range(order + 1)]
+            e = np.exp(1j * om * (t - self.tm))
+            for k in range(order + 1):
+                acc = sum(math.comb(k, i) * pk[i] * (1j * om)**(k - i) for i in range(k + 1))
+                v = acc * e
+                out[j, k] = (v.real if kind == "cos" else v.imag) * self.scale[j]
+        return out
+
+    def jet(self, t, order=JET_ORDER):
+        return self.base.jet(t, order) + np.tensordot(self.c, self.term_jets(t, order), 1)
+
+    def describe(self):
+        return (f"transition on [{self.t0:g}, {self.t0 + self.T:g}] s "
+                f"({len(self.terms)} correction terms)")
+
+
+def chebyshev_payloads(lo, hi, k):
+    """k Chebyshev nodes (first kind) of [lo, hi], ascending.
+
+    The beam's end state is a smooth function of the payload; vanishing at k nodes leaves
+    an interpolation error proportional to prod (m - m_i), smallest over the range at the
+    Chebyshev nodes."""
+    i = np.arange(k)
+    return np.sort(0.5 * (lo + hi) + 0.5 * (hi - lo) * np.cos((2 * i + 1) * np.pi / (2 * k)))
+
+
+@dataclass
+class TransitionPlan:
+    """A planned hub path and what it leaves in each design model."""
+
+    path: PiecewisePath
+    t_start: float
+    t_end: float
+    coefficients: np.ndarray
+    models: list
+    residual_tip: list          # tip amplitude of each design model's end mismatch, m
+    iterations: int
+    seconds: float
+    orbits: list = field(default_factory=list)
+
+
+def _check_models(models):
+    models = list(models)
+    if not models:
+        raise ConfigError("feedforward.models is empty: give at least one design model")
+    if any(m.n_modes != models[0].n_modes for m in models):
+        raise ConfigError("feedforward.models must all have the same model.n_modes")
+    return models
+
+
+def _tip_amplitude(model, dz):
+    """Tip amplitude of the free vibration an end-state mismatch dz = (dq, ddq) leaves."""
+    n = model.n_modes
+    w = model.modes.omega
+    return float(sum(abs(model.modes.tip[i]) * math.hypot(dz[i], dz[n + i] / w[i])
+                     for i in range(n)))
+
+
+def _plan(models, start_piece, end_piece, ta, tb, targets, label, tol=1e-10, max_iter=12):
+    """The correction coefficients that put every design model's beam on its target at tb.
+
+    Unknowns: 2 n k coefficients for k models (one equation per beam state and model): for
+    each mode i, terms at omega_i (the mean over the models of their hub-held frequency)
+    with Legendre modulations P_0..P_{k-1}, cos and sin.  Residual per model:
+    (omega_i (q_i - q_i*), dq_i - dq_i*), the square root of twice the modal energy of the
+    mismatch.  Newton, forward-difference Jacobian, step halving.
+    """
+    tic = time.perf_counter()
+    beams = [HubDrivenBeam(m) for m in models]
+    k = len(models)
+    base = _hermite_legendre(start_piece.jet(ta, JET_ORDER)[:, 0],
+                             end_piece.jet(tb, JET_ORDER)[:, 0], tb - ta)
+    omegas = np.mean([b.omega_beam for b in beams], axis=0)
+    piece0 = TransitionPiece(ta, tb - ta, base, omegas, k)
+    steps = max(b.step_for(tb - ta)[0] for b in beams)
+    t = np.linspace(ta, tb, 2 * steps + 1)
+    base_jets = piece0.base.jet(t, 2)
+    terms = piece0.term_jets(t, 2)
+    W = [np.concatenate([b.omega_beam, np.ones(b.n)]) for b in beams]
+    z_start = np.zeros(2 * models[0].n_modes)
+
+    def R(c):
+        jets = base_jets + np.tensordot(c, terms, 1)
+        return np.concatenate([w * (b.run_jets(t, jets, z_start).z[-1] - zt)
+                               for b, zt, w in zip(beams, targets, W, strict=True)])
+
+    c, r, it, _ = _newton(R, np.zeros(len(piece0.terms)), np.full(len(piece0.terms), 1e-4),
+                          tol, max_iter, label)
+    res_tip = []
+    for i, (mdl, w) in enumerate(zip(models, W, strict=True)):
+        dz = r[i * w.size:(i + 1) * w.size] / w
+        res_tip.append(_tip_amplitude(mdl, dz))
+    worst = int(np.argmax(res_tip))
+    if res_tip[worst] > PLAN_TOLERANCE:
+        raise DesignError(f"{label}: the plan leaves {res_tip[worst] * 1e3:.3g} mm of tip "
+                          f"vibration in design model {worst + 1} (tip mass "
+                          f"{models[worst].params.tip_mass:g} kg), more than "
+                          f"{PLAN_TOLERANCE * 1e3:g} mm; change the move or the models")
+    path = PiecewisePath([ta, tb], [start_piece, piece0.with_coefficients(c), end_piece],
+                         label=label)
+    return TransitionPlan(path, ta, tb, c, models, res_tip, it, time.perf_counter() - tic)
+
+
+def rest_to_rest(models, start=0.0, end=1.0, t0=0.0, duration=1.0) -> TransitionPlan:
+    """A rest-to-rest hub path that leaves every design model's beam at rest.
+
+    The degree-9 C^4 rest-to-rest polynomial plus 2 n len(models) modal corrections solved
+    so that (q, dq) = 0 at t0 + duration for each design model (e.g. the Chebyshev nodes
+    of a payload range, :func:`chebyshev_payloads`).
+    """
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"reference.move_duration = {duration} is out of range: must be "
+                          "> 0 (s)")
+    models = _check_models(models)
+    zeros = [np.zeros(2 * models[0].n_modes) for _ in models]
+    return _plan(models, ConstantPath(start), ConstantPath(end), t0, t0 + duration, zeros,
+                 f"rest-to-rest move of {end - start:g} rad "
+                 f"(reference.move_duration = {duration:g} s)")
+
+
+def start_from_rest(models, reference, t_join=None, theta0=0.0, orbits=None
+                    ) -> TransitionPlan:
+    """A hub path from rest at theta0 (t = 0) that joins a periodic reference at t_join
+    (C^4) with every design model's beam on its own periodic orbit; the exact reference
+    after t_join.
+
+    Rule: t_join = one period (1 s for the paper's sine): the transition must be over
+    before the metrics start, and the longest transition is the gentlest.
+    """
+    path_ref, T = _require_periodic(reference)
+    models = _check_models(models)
+    if orbits is None:
+        orbits = [periodic_orbit(m, path_ref) for m in models]
+    t_join = T if t_join is None else float(t_join)
+    if not (math.isfinite(t_join) and t_join > 0):
+        raise ConfigError(f"feedforward.t_join = {t_join} is out of range: must be > 0 (s)")
+    targets = [o.state(t_join) for o in orbits]
+    plan = _plan(models, ConstantPath(theta0), path_ref, 0.0, t_join, targets,
+                 f"start from rest onto the {path_ref.describe()}")
+    plan.orbits = orbits
+    return plan
