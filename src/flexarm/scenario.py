@@ -346,19 +346,23 @@ def _resolve_controller(craw, base_dir, out):
                                       "allowed; choose lqr, dlqr, paper, none or a list of "
                                       "gains")
             res["fast"] = res_fast
-    if "model" in craw:
-        m = craw["model"]
-        if not isinstance(m, dict):
-            raise ConfigError("controller.model must be a table of arm parameters")
-        base = dict(out["arm"])
-        for k, v in m.items():
-            if k not in base:
-                raise ConfigError(f"controller.model.{k} is not a known arm parameter; known: "
-                                  + ", ".join(base))
+    # the model the controller is designed on: the plant's arm and [model] unless set
+    m = craw.get("model", {})
+    if not isinstance(m, dict):
+        raise ConfigError("controller.model must be a table of arm parameters (and "
+                          "n_modes, nonlinearity)")
+    base = dict(out["arm"])
+    structure = {k: m[k] for k in MODEL_KEYS if k in m}
+    for k, v in m.items():
+        if k not in base and k not in MODEL_KEYS:
+            raise ConfigError(f"controller.model.{k} is not a known arm parameter; known: "
+                              + ", ".join(list(base) + list(MODEL_KEYS)))
+        if k in base:
             base[k] = v
-        res["model"] = ArmParameters.from_dict(base, "controller.model").to_dict()
-    else:
-        res["model"] = dict(out["arm"])
+    res["model"] = ArmParameters.from_dict(base, "controller.model").to_dict()
+    mk = _table({"model": structure}, "controller.model", MODEL_KEYS)
+    for k in MODEL_KEYS:
+        res["model"][k] = mk[k] if k in structure else out["model"][k]
     return res
 
 
@@ -421,8 +425,11 @@ def build(settings: dict) -> Scenario:
     n = st["model"]["n_modes"]
     nl = st["model"]["nonlinearity"]
     model = ArmModel(ArmParameters(**st["arm"]), n, nl)
-    cm_params = ArmParameters(**st["controller"]["model"])
-    cmodel = model if cm_params == model.params else ArmModel(cm_params, n, nl)
+    cm = dict(st["controller"]["model"])
+    cn, cnl = cm.pop("n_modes"), cm.pop("nonlinearity")
+    cm_params = ArmParameters(**cm)
+    cmodel = (model if (cm_params, cn, cnl) == (model.params, n, nl)
+              else ArmModel(cm_params, cn, cnl))
     c = st["controller"]
     Ts = c["sample_time"]
     limit = c["torque_limit"] or None
