@@ -145,3 +145,24 @@ def test_errors_name_the_setting(model):
         ff.rest_to_rest([model], 0.0, 1.0, 0.0, -1)
     with pytest.raises(fa.ConfigError, match="feedforward.models must all have the same"):
         ff.rest_to_rest([model, fa.ArmModel(P, 3)])
+
+
+def test_tip_vibration_metric_on_the_feedforward_run(model, sine_plan):
+    """The nominal plant under the 1 ms table tracks the sine and its beam rides the
+    periodic orbit: tip vibration (tip minus the orbit's forced deflection, t >= 1 s)
+    about 1 um against 175.6 mm of forced deflection; the same run without the planned
+    start (the rigid feedforward of the bare sine from rest) leaves millimetres."""
+    from flexarm.sim.metrics import run_metrics
+
+    orbit, plan, tab = sine_plan
+    res = fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop(tab.t, tab.tau, model), 5.0)
+    m = run_metrics(res, 1.0, SINE, with_tip_vibration=True)
+    assert m["forced_tip_mm"] == pytest.approx(175.6, abs=0.1)
+    assert m["tip_vibration_mm"] < 0.005
+    bare = ff.inverse_dynamics(model, SINE, 5.0, 1e-3, z0=np.zeros(4), torque_limit=None)
+    x0 = model.rest_state()
+    x0[model.layout.dtheta_J] = 4 * np.pi
+    x0[model.layout.dtheta_M] = 400 * np.pi
+    r2 = fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop(bare.t, bare.tau, model), 5.0,
+                     x0=x0)
+    assert run_metrics(r2, 1.0, SINE, with_tip_vibration=True)["tip_vibration_mm"] > 1.0

@@ -176,19 +176,14 @@ def cmd_simulate(args) -> int:
     from .io.run import write_run
     from .io.tomlfile import load_toml
     from .scenario import CONTROLLER_TYPES, build, resolve
-    from .sim import run_metrics, simulate
 
     path = Path(args.scenario)
     settings = resolve(load_toml(path), path.parent)
     sc = build(settings)
-    res = simulate(sc.plant, sc.controller, sc.duration, sc.disturbance, sc.x0, sc.integrator,
-                   sc.recorder, sc.sensor)
-    mset = settings["metrics"]
-    metrics = run_metrics(res, mset["settle_time"], sc.reference, mset["residual_delay"],
-                          mset["settling_band"])
+    res = sc.run()
+    metrics = sc.metrics(res)
     metrics["plant"] = res.plant
     metrics["nonlinearity"] = sc.model.nonlinearity
-    metrics["substeps"] = res.substeps
     title = settings.get("title") or path.stem
     ctype = settings["controller"]["type"]
     write_run(args.out, res, metrics, settings, f"{title} ({ctype})")

@@ -32,7 +32,16 @@ from .control import (
 from .control.references import read_csv_columns
 from .errors import ConfigError
 from .io.tomlfile import load_toml
-from .sim import DISTURBANCE_ENTRIES, RK4, Disturbance, FlexiblePlant, Recorder, RigidPlant
+from .sim import (
+    DISTURBANCE_ENTRIES,
+    RK4,
+    Disturbance,
+    FlexiblePlant,
+    Recorder,
+    RigidPlant,
+    run_metrics,
+    simulate,
+)
 
 __all__ = ["Scenario", "load_scenario", "resolve", "resolve_model", "build"]
 
@@ -115,7 +124,8 @@ FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0,
              "form": (_STR, "corrected", ("corrected", "paper"), None)}
 METRIC_KEYS = {"settle_time": (_NUM, 1.0, 0.0, 1e5),
                "residual_delay": (_NUM, 0.5, 0.0, 1e5),
-               "settling_band": (_NUM, 0.02, 0.0, 1.0)}
+               "settling_band": (_NUM, 0.02, 0.0, 1.0),
+               "tip_vibration": (_BOOL, False, None, None)}
 SENSOR_KEYS = {"ideal": (_BOOL, True, None, None),
                "channels": (_STRLIST, list(SENSOR_KINDS), SENSOR_KINDS, None),
                "delay": (_INT, 0, 0, 1),
@@ -385,6 +395,19 @@ class Scenario:
     @property
     def reference(self):
         return getattr(self.controller, "reference", NoReference())
+
+    def run(self):
+        """Simulate the scenario: the :class:`flexarm.sim.SimulationResult`."""
+        return simulate(self.plant, self.controller, self.duration, self.disturbance,
+                        self.x0, self.integrator, self.recorder, self.sensor)
+
+    def metrics(self, res) -> dict:
+        """The run's metrics with the scenario's ``[metrics]`` settings."""
+        m = self.settings["metrics"]
+        out = run_metrics(res, m["settle_time"], self.reference, m["residual_delay"],
+                          m["settling_band"], m["tip_vibration"])
+        out["substeps"] = res.substeps
+        return out
 
 
 def _reference(ref):

@@ -83,17 +83,71 @@ def rest_to_rest_metrics(res: SimulationResult, move_end: float, move_size: floa
     }
 
 
+def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) -> dict:
+    """Tip vibration on a periodic task: the tip deflection minus the plant's own periodic
+    forced deflection under exact hub tracking, max over t >= settle_time, mm.
+
+    The reference's acceleration forces a deflection on any controller that tracks the
+    hub (about 16 cm on the paper's sine): that part is physics, not vibration.  The
+    forced deflection is the beam's periodic orbit under the exact reference
+    (:func:`flexarm.control.feedforward.periodic_orbit`) of the plant's own model.  Where
+    the undamped plant has no such orbit (an internal resonance) the metric is None and
+    ``tip_vibration_note`` says why.
+    """
+    from ..control import feedforward as ff
+    from ..errors import DesignError
+
+    model = res.model
+    try:
+        orbit = ff.periodic_orbit(model, reference)
+    except DesignError as exc:
+        return {"tip_vibration_mm": None, "tip_vibration_note": str(exc)}
+    T = orbit.period
+    dt = float(np.median(np.diff(res.t)))
+    per = round(T / dt)
+    if abs(per * dt - T) > 1e-9 * T:
+        return {"tip_vibration_mm": None,
+                "tip_vibration_note": "the record rate does not divide the period"}
+    beam = ff.HubDrivenBeam(model)
+    sub = max(1, math.ceil(beam.step_for(T)[0] / per))
+    run = beam.run(orbit.path, orbit.t0, orbit.t0 + T, orbit.z0, steps=per * sub)
+    n, nd = model.n_modes, model.n_modes + 2
+    X = np.zeros((per, 2 * nd))
+    hub = orbit.path.jet(run.t[:-1:sub], 1)
+    X[:, 1], X[:, nd + 1] = hub[0], hub[1]
+    X[:, 2:nd], X[:, nd + 2:] = run.z[:-1:sub, :n], run.z[:-1:sub, n:]
+    forced = model.tip_deflection(X)
+    w = res.t >= min(settle_time, res.t[-1])
+    idx = np.round((res.t[w] - orbit.t0) / dt).astype(int) % per
+    vib = np.abs(res.u_tip[w] - forced[idx]) * 1e3
+    return {"tip_vibration_mm": _finite(vib.max()),
+            "forced_tip_mm": _finite(np.abs(forced).max() * 1e3)}
+
+
 def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,
-                residual_delay: float = 0.5, band: float = 0.02) -> dict:
-    """All metrics of one run, with its status."""
+                residual_delay: float = 0.5, band: float = 0.02,
+                with_tip_vibration: bool = False) -> dict:
+    """All metrics of one run, with its status.
+
+    A rest-to-rest reference adds ``rest_to_rest`` (and its ``residual_tip_mm`` and
+    ``hub_error_deg`` at the top level); with ``with_tip_vibration``, a periodic reference
+    on the flexible plant adds :func:`tip_vibration` (it computes the plant's periodic
+    orbit: about 0.4 s at n = 2).
+    """
     out = {"status": "ok" if res.success else "diverged", "message": res.message}
     if res.t.size < 2:
         return out
     out.update(tracking_metrics(res, settle_time))
     move_end = getattr(reference, "move_end", None)
     if move_end is not None:
-        out["rest_to_rest"] = rest_to_rest_metrics(
-            res, move_end, reference.end - reference.start, residual_delay, band)
+        r2r = rest_to_rest_metrics(res, move_end, reference.end - reference.start,
+                                   residual_delay, band)
+        out["rest_to_rest"] = r2r
+        out["residual_tip_mm"] = r2r["residual_tip_mm"]
+        out["hub_error_deg"] = r2r["hub_error_deg"]
+    elif (with_tip_vibration and res.success and res.plant == "flexible"
+          and reference is not None and type(reference).__name__ == "Sine"):
+        out.update(tip_vibration(res, reference, settle_time))
     if not res.success:
         for k in ("max_abs_error_deg", "rms_error_deg"):
             out[k] = None

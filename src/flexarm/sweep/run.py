@@ -32,16 +32,11 @@ def run_point(job: dict) -> dict:
     t0 = time.perf_counter()
     try:
         from ..scenario import build, resolve
-        from ..sim import run_metrics, simulate
 
         settings = resolve(job["raw"], Path(job["base_dir"]))
         sc = build(settings)
-        res = simulate(sc.plant, sc.controller, sc.duration, sc.disturbance, sc.x0,
-                       sc.integrator, sc.recorder, sc.sensor)
-        m = settings["metrics"]
-        metrics = run_metrics(res, m["settle_time"], sc.reference, m["residual_delay"],
-                              m["settling_band"])
-        metrics["substeps"] = res.substeps
+        res = sc.run()
+        metrics = sc.metrics(res)
         status = metrics["status"]
         error = None if status == "ok" else metrics.get("message")
     except FlexarmError as exc:
