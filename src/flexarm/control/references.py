@@ -11,7 +11,8 @@ import numpy as np
 from ..errors import ConfigError
 from .kernel import REF_NONE, REF_QUINTIC, REF_SINE, REF_TABLE, reference_value
 
-__all__ = ["Reference", "Sine", "Quintic", "TableReference", "NoReference"]
+__all__ = ["Reference", "Sine", "Quintic", "TableReference", "NoReference",
+           "PlannedReference"]
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,30 @@ class TableReference(Reference):
         if ddr is None:
             ddr = np.gradient(dr, t)
         return cls(np.column_stack([t, r, dr, ddr]), str(path))
+
+
+@dataclass(frozen=True)
+class PlannedReference(TableReference):
+    """A planned hub path (a feedforward plan's), tabulated at the controller's samples.
+
+    For a rest-to-rest move ``start``, ``end`` (rad) and ``t_move_end`` (s) make the
+    rest-to-rest metrics apply; ``sine`` names the periodic reference the plan joins.
+    """
+
+    start: float | None = None
+    end: float | None = None
+    t_move_end: float | None = None
+    sine: Sine | None = None
+
+    @classmethod
+    def from_path(cls, path, t, source: str = "", **kw) -> PlannedReference:
+        """The path's angle, rate and acceleration at the times ``t``."""
+        jets = path.jet(np.asarray(t, float), 2)
+        return cls(np.column_stack([t, jets[0], jets[1], jets[2]]), source, **kw)
+
+    @property
+    def move_end(self) -> float | None:
+        return self.t_move_end
 
 
 def read_csv_columns(path, key: str, required=("t",)) -> dict[str, np.ndarray]:

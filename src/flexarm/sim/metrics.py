@@ -145,9 +145,12 @@ def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,
         out["rest_to_rest"] = r2r
         out["residual_tip_mm"] = r2r["residual_tip_mm"]
         out["hub_error_deg"] = r2r["hub_error_deg"]
-    elif (with_tip_vibration and res.success and res.plant == "flexible"
-          and reference is not None and type(reference).__name__ == "Sine"):
-        out.update(tip_vibration(res, reference, settle_time))
+    elif with_tip_vibration and res.success and res.plant == "flexible":
+        # a sine, or a planned path that joins one (the rig's start from rest)
+        sine = reference if type(reference).__name__ == "Sine" else getattr(
+            reference, "sine", None)
+        if sine is not None:
+            out.update(tip_vibration(res, sine, settle_time))
     if not res.success:
         for k in ("max_abs_error_deg", "rms_error_deg"):
             out[k] = None
