@@ -30,6 +30,7 @@ from .control import (
     TableReference,
 )
 from .control.references import read_csv_columns
+from .control.rig import FEEDBACKS, FILTER_RULES, REFERENCE_STATES, RigRules, RigTask, design_rig
 from .errors import ConfigError
 from .io.tomlfile import load_toml
 from .sim import (
@@ -46,8 +47,9 @@ from .sim import (
 __all__ = ["Scenario", "load_scenario", "resolve", "resolve_model", "build"]
 
 SLOW_TYPES = ("smc", "fsmc", "pd", "computed_torque")
-#: "none" is zero motor torque: what a scenario without a [controller] table runs
-CONTROLLER_TYPES = ("none", "openloop") + SLOW_TYPES + ("composite",)
+#: "none" is zero motor torque: what a scenario without a [controller] table runs;
+#: "rig" the measurement-feedback design of flexarm.control.rig (docs/rig.md)
+CONTROLLER_TYPES = ("none", "openloop") + SLOW_TYPES + ("composite", "rig")
 
 # --- schema: key -> (kind, default, low, high); kind in num, int, str, bool, list, any ----
 _NUM = "num"
@@ -122,6 +124,28 @@ SLOW_KEYS = {
 FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0, 10.0], None, None),
              "R": (_NUM, 100.0, 0.0, 1e12),
              "form": (_STR, "corrected", ("corrected", "paper"), None)}
+#: [controller.rig]: the rules' knobs (flexarm.control.rig.RigRules); 0 for r, t_join: by rule
+RIG_KEYS = {
+    "disturbance_bound": (_NUM, 20.0, 0.0, 1e6),
+    "disturbance_frequency": (_NUM, 1.0, 0.0, 1e4),
+    "dist_order": (_INT, 2, 0, 4),
+    "link_noise": (_BOOL, True, None, None),
+    "filters": (_STR, "all", FILTER_RULES, None),
+    "post_filter_noise": (_NUM, 1.0, 0.0, 1e6),
+    "separation": (_NUM, 2.0, 1.0, 100.0),
+    "integral": (_BOOL, True, None, None),
+    "internal_model": (_BOOL, True, None, None),
+    "anti_windup": (_BOOL, True, None, None),
+    "r": (_NUM, 0.0, 0.0, 1e12),
+    "payload_min": (_NUM, 0.15, 0.0, 1e3),
+    "payload_max": (_NUM, 0.25, 0.0, 1e3),
+    "payload_models": (_INT, 5, 1, 8),
+    "t_join": (_NUM, 0.0, 0.0, 1e3),
+    "reference_state": (_STR, "plan", REFERENCE_STATES, None),
+}
+#: the keys every rig run's metrics.json carries (None where the task has none)
+RIG_METRICS = ("max_abs_error_deg", "tip_vibration_mm", "residual_tip_mm", "hub_error_deg",
+               "max_abs_torque_Nm", "torque_tv_per_s")
 METRIC_KEYS = {"settle_time": (_NUM, 1.0, 0.0, 1e5),
                "residual_delay": (_NUM, 0.5, 0.0, 1e5),
                "settling_band": (_NUM, 0.02, 0.0, 1.0),
@@ -322,17 +346,36 @@ def _resolve_controller(craw, base_dir, out):
                           + ", ".join(CONTROLLER_TYPES) + " (or leave out [controller] "
                           "for zero torque)")
     typ = _check("controller.type", craw.get("type", "openloop"), COMMON_CTRL["type"])
-    sub_tables = {"model", "slow", "fast"}
+    sub_tables = {"model", "slow", "fast", "rig"}
     if typ == "composite":
         keys = dict(COMMON_CTRL)
         keys["slow_type"] = (_STR, "fsmc", SLOW_TYPES, None)
+    elif typ == "rig":
+        keys = dict(COMMON_CTRL)
+        keys["torque_limit"] = (_NUM, 1.91, 0.0, 1e6)   # the rig motor's peak
+        keys["feedback"] = (_STR, "lqg", FEEDBACKS, None)
     else:
         keys = {**COMMON_CTRL, **SLOW_KEYS[typ]}
     flat = {k: v for k, v in craw.items() if k not in sub_tables}
     res = _table({"controller": flat}, "controller", keys)
     for k in sub_tables:
-        if k in craw and not (k == "model" or typ == "composite"):
+        if k == "rig" and k in craw and typ != "rig":
+            raise ConfigError("controller.rig is only allowed with controller.type = rig")
+        if k in ("slow", "fast") and k in craw and typ != "composite":
             raise ConfigError(f"controller.{k} is only allowed with controller.type = composite")
+    if typ == "rig":
+        res["rig"] = _table({"rig": craw.get("rig", {})}, "controller.rig", RIG_KEYS)
+        r = res["rig"]
+        if not 0 < r["payload_min"] <= r["payload_max"]:
+            raise ConfigError(f"controller.rig.payload_min = {r['payload_min']:g} and "
+                              f"payload_max = {r['payload_max']:g} are out of range: need "
+                              "0 < payload_min <= payload_max (kg)")
+        rtype = out["reference"]["type"]
+        if rtype not in ("sine", "quintic"):
+            raise ConfigError(f"reference.type = {rtype!r} cannot be planned for "
+                              "controller.type = 'rig': it needs a sine (started from rest "
+                              "onto its periodic orbit) or a quintic (a planned rest-to-rest "
+                              "move between the same angles in the same time)")
     if typ == "openloop":
         if not res["torque_file"]:
             raise ConfigError("controller.torque_file must name a CSV with columns t, tau")
@@ -407,6 +450,11 @@ class Scenario:
         out = run_metrics(res, m["settle_time"], self.reference, m["residual_delay"],
                           m["settling_band"], m["tip_vibration"])
         out["substeps"] = res.substeps
+        info = getattr(self.controller, "info", None)
+        if info is not None:       # the rig's design: the derived settings of its rules
+            for k in RIG_METRICS:
+                out.setdefault(k, None)
+            out["design"] = dict(info)
         return out
 
 
@@ -442,6 +490,30 @@ def _slow(typ, s, model, reference, Ts, limit):
     return ComputedTorque(model, reference, s["kp"], s["kd"], Ts, limit)
 
 
+def _rig(c, ref, duration, cmodel, sensor):
+    """The rig controller of flexarm.control.rig from [controller] and [reference]."""
+    r = c["rig"]
+    if ref["type"] == "sine":
+        task = RigTask.sine(ref["amplitude"], ref["frequency"], duration)
+        if ref["phase"] or ref["offset"]:
+            raise ConfigError("reference.phase and reference.offset must be 0 for "
+                              "controller.type = 'rig' (the arm starts from rest at 0)")
+    else:
+        task = RigTask.rest_to_rest(ref["start"], ref["end"], ref["t0"],
+                                    ref["move_duration"], duration)
+    rules = RigRules(sample_time=c["sample_time"], torque_limit=c["torque_limit"] or None,
+                     dist_order=r["dist_order"], e_amplitude=r["disturbance_bound"],
+                     e_frequency=r["disturbance_frequency"], link_noise=r["link_noise"],
+                     filters=r["filters"], post_filter_noise=r["post_filter_noise"],
+                     separation=r["separation"], integral=r["integral"],
+                     internal_model=r["internal_model"], anti_windup=r["anti_windup"],
+                     r=r["r"] or None, payload_range=(r["payload_min"], r["payload_max"]),
+                     payload_models=r["payload_models"], t_join=r["t_join"] or None,
+                     reference_state=r["reference_state"])
+    controller, _ = design_rig(cmodel, sensor, task, rules, c["feedback"])
+    return controller
+
+
 def build(settings: dict) -> Scenario:
     """Objects from resolved settings (fills the designed fuzzy gains into ``settings``)."""
     st = settings
@@ -462,6 +534,8 @@ def build(settings: dict) -> Scenario:
     elif c["type"] == "openloop":
         cols = read_csv_columns(c["torque_file"], "controller.torque_file", ("t", "tau"))
         controller = OpenLoop(cols["t"], cols["tau"], cmodel, Ts, limit)
+    elif c["type"] == "rig":
+        controller = None       # after the sensors, below
     elif c["type"] == "composite":
         slow = _slow(c["slow_type"], c["slow"], cmodel, reference, Ts, None)
         f = c["fast"]
@@ -495,6 +569,8 @@ def build(settings: dict) -> Scenario:
                         sim["noise_std"], sim["seed"])
     else:
         sensor = SensorSet.from_settings(st["sensors"])
+    if c["type"] == "rig":
+        controller = _rig(c, st["reference"], sim["duration"], cmodel, sensor)
     return Scenario(st, model, cmodel, plant, controller, disturbance, RK4(sim["omega_h"]),
                     Recorder(sim["record_rate"]), sensor, sim["duration"], x0)
 

@@ -14,6 +14,12 @@ so the loop is the linear system of :math:`(x, m)`.  A boundary-layer SMC, PD, c
 torque, the fast feedback and their composite are linear there; the fuzzy SMC is piecewise
 linear inside its universes (the min t-norm), and is read along each state's positive
 direction; a pure relay (``sgn`` with no boundary layer) contributes nothing.
+
+A measurement-feedback controller (:class:`flexarm.control.lti.LinearController`, e.g.
+the rig's LQG) is closed around any plant model through the plant's own sensor
+linearisation (:func:`measured_closed_loop`): the loop of an n = 2 design on an n = 8
+plant, with the unmodelled modes aliased, and what each channel's gain does there
+(:func:`controller_response`, :func:`spillover`, :func:`noise_budget`).
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ from ..arm import ArmModel
 from . import kernel as ck
 
 __all__ = ["controller_gain", "controller_linearization", "sampled_closed_loop",
-           "pole_summary", "zoh_plant"]
+           "pole_summary", "zoh_plant", "measured_closed_loop", "controller_response",
+           "aliased_frequency", "spillover", "noise_budget", "disturbance_response"]
 
 
 def _law(controller):
@@ -152,3 +159,153 @@ def pole_summary(z, Ts):
     zeta = np.where(wn > 0, -s.real / np.where(wn > 0, wn, 1), 1.0)
     order = np.argsort(wn)
     return [(float(wn[i]), float(zeta[i]), complex(z[i])) for i in order if s[i].imag >= 0]
+
+
+# --- a measurement-feedback controller (LinearController) on any plant ----------------
+def _block(controller):
+    """(A, B, Bw, C, D) of a LinearController without a nonlinear law."""
+    if getattr(controller, "law", None) is not None:
+        raise ValueError("the loop of a controller with a nonlinear law is not linear here")
+    return controller.A, controller.B, controller.Bw, controller.C[:1], controller.D[:1]
+
+
+def measured_closed_loop(controller, plant_model: ArmModel, sensors=None):
+    """(A_cl, eigenvalues, n_plant) of a :class:`~flexarm.control.lti.LinearController`
+    (no law) closed around ``plant_model`` linearised at rest, unsaturated.
+
+    The plant is sampled exactly (ZOH) and measured through its own modes
+    (``sensors.linearize(plant_model)``: the gauge and the accelerometer see every mode
+    the plant has), so unmodelled modes appear, aliased where they lie above the Nyquist
+    frequency.  The loop state is (plant, controller[, the torque held one sample late,
+    with a computation delay]).
+    """
+    sensors = controller.measurement if sensors is None else sensors
+    A, B, Bw, C, D = _block(controller)
+    Pp, Pg = zoh_plant(plant_model, controller.sample_time)
+    if sensors.ideal:
+        Cp = np.eye(Pp.shape[0])
+    else:
+        Cp, _ = sensors.linearize(plant_model)
+    n, nc = Pp.shape[0], A.shape[0]
+    delay = int(sensors.delay)
+    N = n + nc + delay
+    Acl = np.zeros((N, N))
+    # v = C c + D Cp x: the torque deviation computed at this sample
+    v = np.zeros((1, N))
+    v[0, :n] = D @ Cp
+    v[0, n:n + nc] = C
+    if delay:
+        Acl[:n, :n] = Pp
+        Acl[:n, -1] = Pg[:, 0]
+        Acl[-1] = v[0]
+    else:
+        Acl[:n] = Pg @ v
+        Acl[:n, :n] += Pp
+    Acl[n:n + nc, :n] = B @ Cp
+    Acl[n:n + nc, n:n + nc] = A
+    Acl[n:n + nc] += np.outer(Bw, v[0])
+    return Acl, np.linalg.eigvals(Acl), n
+
+
+def controller_response(controller, omegas) -> np.ndarray:
+    """|d tau / d z_j| of the unsaturated controller at the frequencies ``omegas``
+    (rad/s), per channel: (len(omegas), channels), N m per channel unit.  The block's own
+    torque input (B_w w, w = v) is closed inside."""
+    A, B, Bw, C, D = _block(controller)
+    Ts = controller.sample_time
+    Ai = A + np.outer(Bw, C[0])
+    Bi = B + np.outer(Bw, D[0])
+    delay = int(controller.measurement.delay)
+    out = np.empty((len(omegas), B.shape[1]))
+    eye = np.eye(A.shape[0])
+    for i, w in enumerate(omegas):
+        zz = np.exp(1j * w * Ts)
+        G = C @ np.linalg.solve(zz * eye - Ai, Bi) + D
+        out[i] = np.abs(G[0] / zz if delay else G[0])
+    return out
+
+
+def aliased_frequency(omega, sample_time):
+    """Where a frequency (rad/s) shows in data sampled every ``sample_time``."""
+    ws = 2 * np.pi / sample_time
+    return np.abs(omega - ws * np.round(omega / ws))
+
+
+def spillover(controller, plant_model: ArmModel):
+    """Each plant mode's decay rate open loop and in the closed loop (the loop pole
+    nearest its open-loop z-pole), for the modes the controller's model does not have
+    (and all others): a list of dicts, frequency ascending."""
+    Pp, _ = zoh_plant(plant_model, controller.sample_time)
+    Ts = controller.sample_time
+    z_open = np.linalg.eigvals(Pp)
+    _, z_cl, _ = measured_closed_loop(controller, plant_model)
+    out = []
+    for z in z_open:
+        if z.imag <= 1e-12:
+            continue
+        s = np.log(z) / Ts
+        j = int(np.argmin(np.abs(z_cl - z)))
+        sc = np.log(z_cl[j]) / Ts
+        out.append({"omega": float(abs(s)), "aliased_omega": float(abs(s.imag)),
+                    "open_decay_per_s": float(-s.real), "closed_decay_per_s": float(-sc.real),
+                    "closed_abs_z": float(abs(z_cl[j]))})
+    return sorted(out, key=lambda d: d["omega"])
+
+
+def noise_budget(controller, plant_model: ArmModel) -> dict:
+    """Stationary rms of the hub error (rad), the tip deflection (m) and the torque
+    (N m) caused by each channel's measurement error (white, of the sensors' covariance:
+    quantisation as white q^2/12) on the linearised loop: {label: {...}, "all": {...}}."""
+    import scipy.linalg as sl
+
+    sensors = controller.measurement
+    Acl, _, n = measured_closed_loop(controller, plant_model)
+    A, B, Bw, C, D = _block(controller)
+    _, Pg = zoh_plant(plant_model, controller.sample_time)
+    N = Acl.shape[0]
+    nc = A.shape[0]
+    p = B.shape[1]
+    Rv = sensors.covariance()
+    delay = int(sensors.delay)
+    # the noise enters like the measurement: v gets D v, the block B v (and Bw D v)
+    Bv = np.zeros((N, p))
+    Bv[n:n + nc] = B + np.outer(Bw, D[0])
+    Cu = np.zeros((1, N))
+    if delay:
+        Bv[-1] = D[0]
+        Cu[0, -1] = 1.0
+        Du = np.zeros((1, p))
+    else:
+        Bv[:n] = Pg @ D
+        Cp, _ = sensors.linearize(plant_model)
+        Cu[0, :n] = D @ Cp
+        Cu[0, n:n + nc] = C
+        Du = D
+    Ce = np.zeros((1, N))
+    Ce[0, 1] = 1.0
+    Ct = np.zeros((1, N))
+    Ct[0, 2:2 + plant_model.n_modes] = plant_model.modes.tip
+    out = {}
+    for c in list(range(p)) + ["all"]:
+        R = Rv if c == "all" else np.diag(np.where(np.arange(p) == c, np.diag(Rv), 0.0))
+        X = sl.solve_discrete_lyapunov(Acl, Bv @ R @ Bv.T)
+        key = "all" if c == "all" else sensors.labels()[c]
+        out[key] = {"hub_rms_rad": float(np.sqrt(max((Ce @ X @ Ce.T)[0, 0], 0.0))),
+                    "tip_rms_m": float(np.sqrt(max((Ct @ X @ Ct.T)[0, 0], 0.0))),
+                    "torque_rms_Nm": float(np.sqrt(max((Cu @ X @ Cu.T + Du @ R @ Du.T)[0, 0],
+                                                       0.0)))}
+    return out
+
+
+def disturbance_response(controller, plant_model: ArmModel, amplitude: float,
+                         omega: float = 1.0):
+    """(hub, tip) amplitudes (rad, m) of the linearised loop's response to a motor-torque
+    disturbance amplitude sin(omega t) (the acceleration entry E is M_s E/N of it)."""
+    Acl, _, n = measured_closed_loop(controller, plant_model)
+    _, Pg = zoh_plant(plant_model, controller.sample_time)
+    Bd = np.zeros((Acl.shape[0], 1))
+    Bd[:n] = Pg
+    zz = np.exp(1j * omega * controller.sample_time)
+    G = np.linalg.solve(zz * np.eye(Acl.shape[0]) - Acl, Bd)
+    return (float(abs(G[1, 0]) * amplitude),
+            float(abs(G[2:2 + plant_model.n_modes, 0] @ plant_model.modes.tip) * amplitude))

@@ -77,11 +77,15 @@ class LinearController(_Compiled):
     law : built-in controller, optional
         A nonlinear law (SMC, FuzzySMC, Composite, ...) run on the state estimate; C must
         then have 1 + ns rows.
+    reference : Reference, optional
+        What the run is measured against (recorded with it, and what a law tracks); by
+        default the law's own, or none.
     """
 
     def __init__(self, model, A, B, C, D, sample_time, measurement, Bw=None, feedforward=None,
-                 torque_limit=None, law=None, name: str = "linear"):
-        ref = law.reference if law is not None else None
+                 torque_limit=None, law=None, name: str = "linear", reference=None):
+        ref = reference if reference is not None else (
+            law.reference if law is not None else None)
         super().__init__(model, ref, sample_time, torque_limit)
         self.measurement = measurement
         nz = measurement.size if not measurement.ideal else model.layout.size

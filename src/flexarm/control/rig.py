@@ -1,0 +1,387 @@
+r"""The rig controller: model-based feedforward, a Kalman filter and an LQR, each setting
+from a stated rule (``docs/rig.md`` gives every rule and the reasoning behind it).
+
+:func:`design_rig` returns a :class:`flexarm.control.lqg.RigController` (a
+:class:`~flexarm.control.lti.LinearController`: the whole controller is data for the
+compiled block) and an ``info`` dict of every derived setting:
+
+Feedforward (:mod:`flexarm.control.feedforward`)
+    * a **sine** task: the beam's periodic orbit under the sine, and a hub path from rest
+      that joins the sine after one period (``start_from_rest``) with the controller's
+      beam landing on its orbit; the exact inverse dynamics of that path
+      (``inverse_dynamics``), 1 ms hold averages;
+    * a **rest-to-rest** task: the move planned on the k = 5 Chebyshev payloads of
+      0.15-0.25 kg (``rest_to_rest``; every design payload's beam ends at rest), then its
+      inverse dynamics on the controller's model;
+    * the torque limit keeps M_s E/N for the feedback (``margin``): a reference the limit
+      cannot follow is refused with a one-line error naming it.
+
+Estimator (:mod:`flexarm.control.estimation`)
+    * R: the sensors' own error variances;
+    * the disturbance: a torque at the motor, an integrated random walk of order m = 2
+      (the lowest order that follows a ramp without lag), its driving noise by the
+      "discrete white noise acceleration" rule: rms per sample = the bound of
+      d^(m) of the specified disturbance, sigma_w = (M_s E/N) omega_E^m, S_w = sigma_w^2 Ts;
+    * the link's model error, a white tip force: the smallest intensity S_F for which the
+      estimator's least-damped pole below sqrt(omega_1 omega_2) is damped at least as well
+      as the regulator's (the estimate must not be the slower, less damped part of the
+      loop);
+    * measurement filters: every channel low-passed (first order) at
+      omega_f = sqrt(omega_1 omega_2), the upper edge of the regulator's band, modelled
+      with white noise of the raw variance after it.
+
+Regulator (:mod:`flexarm.control.lqg`): energy weights, a virtual hub spring at
+omega_1, the integral of the measured hub error, resonators at the reference's
+harmonics below omega_1 / sigma, the torque weight maximising the least damping of the
+hub / first-mode group; the torque limit 1.91 N m with back-calculation for the
+integral and resonators.
+
+The comparison (``feedback = "composite"``): the fuzzy SMC + fast discrete LQR of
+:func:`flexarm.control.design.design_flexible` run on the same Kalman filter's estimate
+(``LinearController(law=...)``) with the same feedforward.  The slow law's own rigid
+feedforward :math:`M_s\ddot\theta^*/N` would count the reference's inertia torque a
+second time on top of the model-based table (which holds it, and the beam's and the
+gear's share): the law is given the reference with its acceleration column zeroed, so
+its torque is feedback only.  The fast law reads the estimated deviation of the fast
+states from the planned ones (the exact reference replaces the quasi-steady values of
+the paper's eqs. 15-16).  The estimated disturbance is not cancelled: rejecting E is
+the sliding-mode law's job.
+
+Designs are cached in-process per (model, sensors, task, rules, feedback): a sweep keeps
+the controller's nominal model at every point and designs once per worker.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..arm import ArmModel
+from ..arm import kernel as pk
+from ..errors import ConfigError, DesignError
+from . import feedforward as ff
+from .design import RIG_TORQUE_LIMIT, design_flexible
+from .estimation import KalmanFilter, check_observable, estimator_model
+from .lqg import RegulatorRules, RigController, design_regulator, min_damping, realization
+from .lti import Feedforward
+from .references import PlannedReference, Sine
+
+__all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
+           "REFERENCE_STATES", "FEEDBACKS"]
+
+FILTER_RULES = ("all", "flexible", "none")
+REFERENCE_STATES = ("plan", "simulated")
+FEEDBACKS = ("lqg", "composite")
+
+
+@dataclass(frozen=True)
+class RigTask:
+    """What the arm must do: ``kind`` "sine" (amplitude rad, frequency Hz, from rest) or
+    "rest_to_rest" (start, end rad; t0, move_duration s), over ``duration`` s."""
+
+    kind: str
+    duration: float = 5.0
+    amplitude: float = 2.0
+    frequency: float = 1.0
+    start: float = 0.0
+    end: float = 1.0
+    t0: float = 0.0
+    move_duration: float = 1.0
+
+    def __post_init__(self):
+        if self.kind not in ("sine", "rest_to_rest"):
+            raise ConfigError(f"rig task {self.kind!r} is not known; choose sine or "
+                              "rest_to_rest")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ConfigError(f"simulation.duration = {self.duration} is out of range: must "
+                              "be > 0 (s)")
+
+    @classmethod
+    def sine(cls, amplitude=2.0, frequency=1.0, duration=5.0) -> RigTask:
+        return cls("sine", float(duration), float(amplitude), float(frequency))
+
+    @classmethod
+    def rest_to_rest(cls, start=0.0, end=1.0, t0=0.0, move_duration=1.0,
+                     duration=3.5) -> RigTask:
+        return cls("rest_to_rest", float(duration), start=float(start), end=float(end),
+                   t0=float(t0), move_duration=float(move_duration))
+
+    @property
+    def move_end(self) -> float:
+        return self.t0 + self.move_duration
+
+
+@dataclass(frozen=True)
+class RigRules:
+    """The knobs of the rules; their defaults are the rules (``docs/rig.md``).
+
+    ``e_amplitude`` (rad/s^2) and ``e_frequency`` (rad/s): the disturbance class the
+    estimator is told about (the issue's E(t) = 20 sin t); ``payload_range`` and
+    ``payload_models``: the rest-to-rest path's design payloads (Chebyshev nodes);
+    ``reference_state``: "plan" (the planned path's states) or "simulated" (the nominal
+    model's own response to the held table, the held torque's effect included).
+    """
+
+    sample_time: float = 1e-3
+    torque_limit: float | None = RIG_TORQUE_LIMIT
+    dist_order: int = 2
+    e_amplitude: float = 20.0
+    e_frequency: float = 1.0
+    link_noise: bool = True
+    filters: str = "all"
+    post_filter_noise: float = 1.0
+    separation: float = 2.0
+    integral: bool = True
+    internal_model: bool = True
+    anti_windup: bool = True
+    r: float | None = None
+    payload_range: tuple = (0.15, 0.25)
+    payload_models: int = 5
+    t_join: float | None = None
+    reference_state: str = "plan"
+
+    def __post_init__(self):
+        if self.filters not in FILTER_RULES:
+            raise ConfigError(f"controller.rig.filters = {self.filters!r} is not allowed; "
+                              "choose one of " + ", ".join(FILTER_RULES))
+        if self.reference_state not in REFERENCE_STATES:
+            raise ConfigError(f"controller.rig.reference_state = {self.reference_state!r} is "
+                              "not allowed; choose one of " + ", ".join(REFERENCE_STATES))
+        lo, hi = self.payload_range
+        if not (0 < lo <= hi and math.isfinite(hi)):
+            raise ConfigError(f"controller.rig.payload_min, payload_max = {lo:g}, {hi:g} are "
+                              "out of range: need 0 < payload_min <= payload_max (kg)")
+        if not 1 <= self.payload_models <= 8:
+            raise ConfigError(f"controller.rig.payload_models = {self.payload_models} is out "
+                              "of range: 1 to 8")
+
+
+def _hold_response(model, tau, x0, Ts):
+    """The model's own response to the held table, at the samples (no disturbance), and
+    its accelerations under the torque held over the sample before (what the rig's
+    accelerometer reads)."""
+    arrays = model.kernel_arrays()
+    dp = np.zeros(5)
+    n_sub = max(1, math.ceil(Ts * model.max_frequency / 0.5 - 1e-9))
+    h = Ts / n_sub
+    x = np.array(x0, float)
+    work = np.empty((5, x.size))
+    X = np.empty((tau.size, x.size))
+    dX = np.empty((tau.size, x.size))
+    held = 0.0
+    for k in range(tau.size):
+        X[k] = x
+        pk.rhs(k * Ts, x, held, *arrays, dp, 0, dX[k])
+        pk.rk4_steps(k * Ts, x, float(tau[k]), h, n_sub, *arrays, dp, 0, work)
+        held = float(tau[k])
+    return X, dX
+
+
+@functools.lru_cache(maxsize=16)
+def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
+    """The feedforward plan of a task on the controller's model (cached)."""
+    tic = time.perf_counter()
+    model = ArmModel(params, n_modes, nonlinearity)
+    Ts = rules.sample_time
+    margin = model.slow_inertia * rules.e_amplitude / params.gear_ratio
+    limit = rules.torque_limit
+    if task.kind == "sine":
+        sine = Sine(task.amplitude, task.frequency)
+        orbit = ff.periodic_orbit(model, sine)
+        plan = ff.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
+        length = task.duration + Ts
+        t_ref = Ts * np.arange(round(length / Ts) + 1)
+        ref = PlannedReference.from_path(plan.path, t_ref, "start from rest onto the sine",
+                                         sine=sine)
+        models = [model]
+    else:
+        lo, hi = rules.payload_range
+        k = rules.payload_models
+        pay = [params.tip_mass] if k == 1 else [float(m) for m in
+                                                ff.chebyshev_payloads(lo, hi, k)]
+        models = [model.with_params(tip_mass=m) for m in pay]
+        plan = ff.rest_to_rest(models, task.start, task.end, task.t0, task.move_duration)
+        # after the move the table is zero and the reference at rest: it holds its last row
+        length = task.move_end + 0.5
+        t_ref = Ts * np.arange(round(length / Ts) + 1)
+        ref = PlannedReference.from_path(plan.path, t_ref, "planned rest-to-rest move",
+                                         start=task.start, end=task.end,
+                                         t_move_end=task.move_end)
+    tab = ff.inverse_dynamics(model, plan.path, length, Ts, torque_limit=limit, margin=margin
+                              if limit else 0.0)
+    info = {"feedforward_peak_torque_Nm": tab.info["peak_torque_Nm"],
+            "feedforward_torque_tv_per_s": tab.info["torque_tv_per_s"],
+            "plan_iterations": plan.iterations,
+            "plan_residual_tip_m": [float(v) for v in plan.residual_tip],
+            "plan_payloads_kg": [float(m.params.tip_mass) for m in models],
+            "torque_margin_Nm": float(margin), "plan_seconds": time.perf_counter() - tic}
+    return tab, ref, info
+
+
+def rig_feedforward(model, task: RigTask, rules: RigRules = RigRules()):
+    """(FeedforwardPlan, PlannedReference, info) of a task on the controller's model."""
+    return _plan(model.params, model.n_modes, model.nonlinearity, task, rules)
+
+
+def _filters(sensors, rules, a):
+    if sensors.ideal or rules.filters == "none":
+        return None
+    chans = [i for i, c in enumerate(sensors.channels)
+             if rules.filters == "all" or c.kind in ("strain_gauge", "accelerometer")]
+    return {i: a for i in chans}
+
+
+def _hub_channel(sensors):
+    if sensors.ideal:
+        return 1
+    kinds = [c.kind for c in sensors.channels]
+    return kinds.index("joint_encoder") if "joint_encoder" in kinds else None
+
+
+def _link_noise_rule(em0, target, band, Ts, lo=1e-12, hi=1e2, iters=30):
+    """The smallest S_F whose estimator's least damping below ``band`` is >= target.
+
+    The damping is not monotone in S_F everywhere, so: a scan every half decade for the
+    first value that meets the rule, then bisection in log S_F below it."""
+    def zeta(S):
+        kf = KalmanFilter.design(em0.with_tip_force(S), observable_check=False)
+        return min_damping(kf.poles, band, Ts, oscillatory_only=True)
+    grid = np.logspace(np.log10(lo), np.log10(hi), int(2 * np.log10(hi / lo)) + 1)
+    prev = None
+    for S in grid:
+        if zeta(S) >= target:
+            break
+        prev = S
+    else:
+        return float(hi), zeta(hi)
+    if prev is None:
+        return float(S), zeta(S)
+    a, b = np.log(prev), np.log(S)
+    for _ in range(iters):
+        c = 0.5 * (a + b)
+        if zeta(np.exp(c)) >= target:
+            b = c
+        else:
+            a = c
+    return float(np.exp(b)), zeta(np.exp(b))
+
+
+@functools.lru_cache(maxsize=16)
+def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
+            feedback: str):
+    """Everything of a rig design that does not depend on the run (cached)."""
+    tic = time.perf_counter()
+    model = ArmModel(params, n_modes, nonlinearity)
+    Ts = rules.sample_time
+    tab, ref, ff_info = _plan(params, n_modes, nonlinearity, task, rules)
+    m = rules.dist_order
+    sigma_w = model.slow_inertia * rules.e_amplitude / params.gear_ratio * rules.e_frequency**m
+    S_w = sigma_w**2 * Ts
+    wl = model.chain_frequencies(motor_locked=True)
+    w1 = float(wl[0])
+    w2 = float(wl[1]) if wl.size > 1 else 10.0 * w1
+    w_f = float(np.sqrt(w1 * w2))
+    a = float(np.exp(-w_f * Ts))
+    filters = _filters(sensors, rules, a)
+    em0 = estimator_model(model, sensors, Ts, m, S_w, filters, rules.post_filter_noise)
+    check_observable(em0)
+    omega_ref = (2 * np.pi * task.frequency if task.kind == "sine" and rules.internal_model
+                 else None)
+    reg = design_regulator(em0, RegulatorRules(separation=rules.separation,
+                                               integral=rules.integral, omega_ref=omega_ref,
+                                               r=rules.r))
+    zeta_reg = reg.check["min_damping"]
+    S_F, zeta_kf = 0.0, None
+    if rules.link_noise:
+        S_F, zeta_kf = _link_noise_rule(em0, zeta_reg, reg.band, Ts)
+    kf = KalmanFilter.design(em0.with_tip_force(S_F), verify=True)
+    delay = int(sensors.delay)
+    g_aw = 1.0 - float(np.exp(-reg.omega_z * Ts)) if rules.anti_windup else 0.0
+    hub = _hub_channel(sensors)
+    # the reference: the plan's states, or the model's own held response to the table
+    x_ref = tab.x
+    if rules.reference_state == "simulated":
+        X, dX = _hold_response(model, tab.tau, tab.x[0], Ts)
+        x_ref = X
+        if sensors.ideal:
+            z_ref = X.copy()
+        else:
+            z_ref = np.array([sensors.exact(model, x, acc=dx[n_modes + 2:])
+                              for x, dx in zip(X, dX, strict=True)])
+    else:
+        z_ref = tab.for_controller(sensors).z
+    tau = tab.tau[delay:] if delay else tab.tau
+    if feedback == "lqg":
+        blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
+        fftab = (tau, x_ref, z_ref)
+        law_ref = ref
+        law = None
+    else:
+        if delay:
+            raise ConfigError("controller.rig.feedback = 'composite' runs on the current "
+                              "estimate: it needs sensors.delay = 0")
+        blocks = realization(kf, None, hub, 0, cancel_disturbance=False, estimate_rows=True)
+        # the law reads x_rigid + (estimated deviation from the planned state): its slow
+        # part the hub error, its fast part the fast states' deviation from the plan's
+        N = params.gear_ratio
+        nd = n_modes + 2
+        xr = np.zeros_like(x_ref)
+        xr[:, 1], xr[:, nd + 1] = x_ref[:, 1], x_ref[:, nd + 1]
+        xr[:, 0], xr[:, nd] = N * x_ref[:, 1], N * x_ref[:, nd + 1]
+        fftab = (tau, xr, z_ref)
+        tab_ref = ref.table.copy()
+        tab_ref[:, 3] = 0.0       # no M_s ddtheta*/N in the law: the table holds it
+        law_ref = PlannedReference(tab_ref, ref.source + " (law: no acceleration term)",
+                                   start=ref.start, end=ref.end, t_move_end=ref.t_move_end,
+                                   sine=ref.sine)
+        fd = design_flexible(model, Ts, torque_limit=None)
+        if not fd.stable:
+            raise DesignError("design_flexible finds no stable fast gain for the comparison")
+        law = ("flexible", fd)
+    info = {
+        "feedback": feedback, "sample_time": Ts, "torque_limit": rules.torque_limit,
+        "dist_order": m, "sigma_w": sigma_w, "S_w": S_w, "S_F": S_F,
+        "kf_min_damping": zeta_kf, "kf_damping_target": zeta_reg,
+        "omega_1_locked": w1, "omega_2_locked": w2,
+        "omega_f": w_f if filters else None, "filter_pole": a if filters else None,
+        "filtered_channels": sorted(filters) if filters else [],
+        "r": reg.r, "omega_c": reg.omega_c, "omega_z": reg.omega_z,
+        "k_c": model.slow_inertia * reg.omega_c**2,
+        "harmonics": list(reg.omegas), "regulator_min_damping": zeta_reg,
+        "anti_windup_fraction": g_aw, "hub_channel": hub, "delay": delay,
+        "K_check": reg.check["K_rel_diff_scipy"], "KF_check": kf.check,
+        "reference_state": rules.reference_state, **ff_info,
+        "design_seconds": time.perf_counter() - tic}
+    return {"model": model, "blocks": blocks, "ff": fftab, "x_ref": x_ref, "ref": law_ref,
+            "law": law, "kf": kf, "reg": reg, "info": info}
+
+
+def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
+               feedback: str = "lqg"):
+    """The rig controller on the controller's model for a sensor set and a task.
+
+    Returns (:class:`RigController`, info).  ``feedback`` "lqg" (the design of this
+    module) or "composite" (the paper's structure on the same estimator, for comparison).
+    An unobservable sensor set, a reference the torque limit cannot follow and a failed
+    plan are refused with one-line errors naming the setting.
+    """
+    if feedback not in FEEDBACKS:
+        raise ConfigError(f"controller.rig.feedback = {feedback!r} is not allowed; choose "
+                          "one of " + ", ".join(FEEDBACKS))
+    key_sensors = replace(sensors, seed=0)
+    d = _design(model.params, model.n_modes, model.nonlinearity, key_sensors, task, rules,
+                feedback)
+    tau, x, z = d["ff"]
+    fft = Feedforward(tau, x, z, note=f"model-based, {task.kind.replace('_', '-')}")
+    law = None
+    if d["law"] is not None:
+        law = d["law"][1].composite(model, d["ref"])
+    ctrl = RigController(model, d["blocks"], rules.sample_time, sensors, fft,
+                         rules.torque_limit, d["ref"], law=law, kf=d["kf"], reg=d["reg"],
+                         info=d["info"], name="rig" if feedback == "lqg" else "rig_composite",
+                         x_reference=d["x_ref"])
+    return ctrl, dict(d["info"])
