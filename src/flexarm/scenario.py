@@ -30,7 +30,15 @@ from .control import (
     TableReference,
 )
 from .control.references import read_csv_columns
-from .control.rig import FEEDBACKS, FILTER_RULES, REFERENCE_STATES, RigRules, RigTask, design_rig
+from .control.rig import (
+    FEEDBACKS,
+    FILTER_RULES,
+    LINK_NOISE_RULES,
+    REFERENCE_STATES,
+    RigRules,
+    RigTask,
+    design_rig,
+)
 from .errors import ConfigError
 from .io.tomlfile import load_toml
 from .sim import (
@@ -129,7 +137,8 @@ RIG_KEYS = {
     "disturbance_bound": (_NUM, 20.0, 0.0, 1e6),
     "disturbance_frequency": (_NUM, 1.0, 0.0, 1e4),
     "dist_order": (_INT, 2, 0, 4),
-    "link_noise": (_BOOL, True, None, None),
+    "link_noise": (_STR, "robust", LINK_NOISE_RULES, None),
+    "robust_damping": (_NUM, 0.001, 0.0, 1.0),
     "filters": (_STR, "all", FILTER_RULES, None),
     "post_filter_noise": (_NUM, 1.0, 0.0, 1e6),
     "separation": (_NUM, 2.0, 1.0, 100.0),
@@ -504,6 +513,7 @@ def _rig(c, ref, duration, cmodel, sensor):
     rules = RigRules(sample_time=c["sample_time"], torque_limit=c["torque_limit"] or None,
                      dist_order=r["dist_order"], e_amplitude=r["disturbance_bound"],
                      e_frequency=r["disturbance_frequency"], link_noise=r["link_noise"],
+                     robust_damping=r["robust_damping"],
                      filters=r["filters"], post_filter_noise=r["post_filter_noise"],
                      separation=r["separation"], integral=r["integral"],
                      internal_model=r["internal_model"], anti_windup=r["anti_windup"],

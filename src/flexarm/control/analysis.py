@@ -30,7 +30,8 @@ from ..arm import ArmModel
 from . import kernel as ck
 
 __all__ = ["controller_gain", "controller_linearization", "sampled_closed_loop",
-           "pole_summary", "zoh_plant", "measured_closed_loop", "controller_response",
+           "pole_summary", "zoh_plant", "measured_closed_loop", "block_closed_loop",
+           "sampled_plant", "controller_response",
            "aliased_frequency", "spillover", "noise_budget", "disturbance_response"]
 
 
@@ -180,12 +181,24 @@ def measured_closed_loop(controller, plant_model: ArmModel, sensors=None):
     with a computation delay]).
     """
     sensors = controller.measurement if sensors is None else sensors
-    A, B, Bw, C, D = _block(controller)
-    Pp, Pg = zoh_plant(plant_model, controller.sample_time)
-    if sensors.ideal:
-        Cp = np.eye(Pp.shape[0])
-    else:
-        Cp, _ = sensors.linearize(plant_model)
+    return block_closed_loop(_block(controller), controller.sample_time, sensors,
+                             plant_model)
+
+
+def sampled_plant(plant_model: ArmModel, sample_time: float, sensors):
+    """(Phi, Gamma, C): the plant's ZOH at rest and its measurement by ``sensors``."""
+    Pp, Pg = zoh_plant(plant_model, sample_time)
+    Cp = np.eye(Pp.shape[0]) if sensors.ideal else sensors.linearize(plant_model)[0]
+    return Pp, Pg, Cp
+
+
+def block_closed_loop(blocks, sample_time, sensors, plant_model: ArmModel | None,
+                      plant=None):
+    """:func:`measured_closed_loop` of a block (A, B, Bw, C, D) (row 0 of C, D: the
+    torque) before it is made a controller; ``plant``: a :func:`sampled_plant` to reuse."""
+    A, B, Bw, C, D = blocks
+    C, D = C[:1], D[:1]
+    Pp, Pg, Cp = sampled_plant(plant_model, sample_time, sensors) if plant is None else plant
     n, nc = Pp.shape[0], A.shape[0]
     delay = int(sensors.delay)
     N = n + nc + delay

@@ -63,6 +63,7 @@ import numpy as np
 from ..arm import ArmModel
 from ..arm import kernel as pk
 from ..errors import ConfigError, DesignError
+from . import analysis
 from . import feedforward as ff
 from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
@@ -71,9 +72,10 @@ from .lti import Feedforward
 from .references import PlannedReference, Sine
 
 __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
-           "REFERENCE_STATES", "FEEDBACKS"]
+           "REFERENCE_STATES", "FEEDBACKS", "LINK_NOISE_RULES"]
 
 FILTER_RULES = ("all", "flexible", "none")
+LINK_NOISE_RULES = ("robust", "separation", "none")
 REFERENCE_STATES = ("plan", "simulated")
 FEEDBACKS = ("lqg", "composite")
 
@@ -131,7 +133,8 @@ class RigRules:
     dist_order: int = 2
     e_amplitude: float = 20.0
     e_frequency: float = 1.0
-    link_noise: bool = True
+    link_noise: str = "robust"
+    robust_damping: float = 0.001
     filters: str = "all"
     post_filter_noise: float = 1.0
     separation: float = 2.0
@@ -145,6 +148,9 @@ class RigRules:
     reference_state: str = "plan"
 
     def __post_init__(self):
+        if self.link_noise not in LINK_NOISE_RULES:
+            raise ConfigError(f"controller.rig.link_noise = {self.link_noise!r} is not "
+                              "allowed; choose one of " + ", ".join(LINK_NOISE_RULES))
         if self.filters not in FILTER_RULES:
             raise ConfigError(f"controller.rig.filters = {self.filters!r} is not allowed; "
                               "choose one of " + ", ".join(FILTER_RULES))
@@ -242,32 +248,69 @@ def _hub_channel(sensors):
     return kinds.index("joint_encoder") if "joint_encoder" in kinds else None
 
 
-def _link_noise_rule(em0, target, band, Ts, lo=1e-12, hi=1e2, iters=30):
-    """The smallest S_F whose estimator's least damping below ``band`` is >= target.
-
-    The damping is not monotone in S_F everywhere, so: a scan every half decade for the
-    first value that meets the rule, then bisection in log S_F below it."""
-    def zeta(S):
-        kf = KalmanFilter.design(em0.with_tip_force(S), observable_check=False)
-        return min_damping(kf.poles, band, Ts, oscillatory_only=True)
+def _smallest(measure, target, lo=1e-12, hi=1e2, iters=30):
+    """The smallest S in [lo, hi] with measure(S) >= target: a scan every half decade for
+    the first value that meets it (the measures need not be monotone), then bisection in
+    log S below it.  Returns (S, measure(S)); (hi, measure(hi)) if none meets it."""
     grid = np.logspace(np.log10(lo), np.log10(hi), int(2 * np.log10(hi / lo)) + 1)
     prev = None
     for S in grid:
-        if zeta(S) >= target:
+        if measure(S) >= target:
             break
         prev = S
     else:
-        return float(hi), zeta(hi)
+        return float(hi), measure(hi)
     if prev is None:
-        return float(S), zeta(S)
+        return float(S), measure(S)
     a, b = np.log(prev), np.log(S)
     for _ in range(iters):
         c = 0.5 * (a + b)
-        if zeta(np.exp(c)) >= target:
+        if measure(np.exp(c)) >= target:
             b = c
         else:
             a = c
-    return float(np.exp(b)), zeta(np.exp(b))
+    return float(np.exp(b)), measure(np.exp(b))
+
+
+def _separation_measure(em0, band, Ts):
+    """The estimator's least damping below ``band`` (the prototype's rule)."""
+    def zeta(S):
+        kf = KalmanFilter.design(em0.with_tip_force(S), observable_check=False)
+        return min_damping(kf.poles, band, Ts, oscillatory_only=True)
+    return zeta
+
+
+def robustness_plants(model, rules: RigRules):
+    """The plants the robust link-noise rule keeps stable: the controller's model with
+    the payload at either end of the stated range, at the damping floor."""
+    lo, hi = rules.payload_range
+    zeta = max(rules.robust_damping, 0.0)
+    return [ArmModel(model.params.replace(tip_mass=m, modal_damping=zeta), model.n_modes,
+                     model.nonlinearity) for m in (lo, hi)]
+
+
+def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts):
+    """The margin of the loop over the robustness plants: the least ratio of a
+    closed-loop decay rate to the plant's own slowest flexible decay (>= 1: no payload of
+    the range makes the arm ring longer under the feedback than on its own)."""
+    sampled = []
+    for pm in plants:
+        Pp, Pg, Cp = analysis.sampled_plant(pm, Ts, em0.sensors)
+        zo = np.linalg.eigvals(Pp)
+        osc = zo[np.abs(zo.imag) > 1e-12]
+        own = float(np.min(-np.log(np.abs(osc)))) / Ts
+        sampled.append(((Pp, Pg, Cp), own))
+
+    def margin(S):
+        kf = KalmanFilter.design(em0.with_tip_force(S), observable_check=False)
+        blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
+        worst = np.inf
+        for plant, own in sampled:
+            _, z, _ = analysis.block_closed_loop(blocks, Ts, em0.sensors, None, plant)
+            decay = -np.log(np.abs(z).max()) / Ts
+            worst = min(worst, decay / own)
+        return float(worst)
+    return margin
 
 
 @functools.lru_cache(maxsize=16)
@@ -295,13 +338,17 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
                                                integral=rules.integral, omega_ref=omega_ref,
                                                r=rules.r))
     zeta_reg = reg.check["min_damping"]
-    S_F, zeta_kf = 0.0, None
-    if rules.link_noise:
-        S_F, zeta_kf = _link_noise_rule(em0, zeta_reg, reg.band, Ts)
-    kf = KalmanFilter.design(em0.with_tip_force(S_F), verify=True)
     delay = int(sensors.delay)
     g_aw = 1.0 - float(np.exp(-reg.omega_z * Ts)) if rules.anti_windup else 0.0
     hub = _hub_channel(sensors)
+    S_F, link_measure = 0.0, None
+    if rules.link_noise == "separation":
+        S_F, link_measure = _smallest(_separation_measure(em0, reg.band, Ts), zeta_reg)
+    elif rules.link_noise == "robust":
+        S_F, link_measure = _smallest(_robust_measure(em0, reg, hub, delay, g_aw,
+                                                      robustness_plants(model, rules), Ts),
+                                      1.0)
+    kf = KalmanFilter.design(em0.with_tip_force(S_F), verify=True)
     # the reference: the plan's states, or the model's own held response to the table
     x_ref = tab.x
     if rules.reference_state == "simulated":
@@ -345,7 +392,8 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
     info = {
         "feedback": feedback, "sample_time": Ts, "torque_limit": rules.torque_limit,
         "dist_order": m, "sigma_w": sigma_w, "S_w": S_w, "S_F": S_F,
-        "kf_min_damping": zeta_kf, "kf_damping_target": zeta_reg,
+        "link_noise_rule": rules.link_noise, "link_noise_measure": link_measure,
+        "kf_min_damping": min_damping(kf.poles, reg.band, Ts, oscillatory_only=True),
         "omega_1_locked": w1, "omega_2_locked": w2,
         "omega_f": w_f if filters else None, "filter_pole": a if filters else None,
         "filtered_channels": sorted(filters) if filters else [],

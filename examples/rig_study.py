@@ -1,0 +1,176 @@
+"""The rig controller against every target of issue 12 (the numbers of docs/rig.md).
+
+    python examples/rig_study.py [sine] [r2r] [hold] [compare] [variants] [--json FILE]
+
+Default plant "stiffened", rig sensors at default resolution and noise (seed 0),
+E(t) = 20 sin t (acceleration entry), |tau| <= 1.91 N m, Ts = 1 ms; the controller is
+always designed on the nominal n = 2 model, and only the plant changes.  Prints one line
+per case; ``--json`` writes them all.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+
+import flexarm as fa
+from flexarm.arm import SensorSet
+from flexarm.control import analysis
+from flexarm.control.rig import RigRules, RigTask, design_rig
+from flexarm.sim.metrics import run_metrics
+
+P = fa.TABLE_I
+DESIGN = fa.ArmModel(P, 2)
+E = fa.Disturbance(20.0, 1.0, entry="acceleration")
+SENSORS = SensorSet.rig()
+K = P.gear_stiffness
+
+SINE_CASES = [("n2", 2, {}), ("n4", 4, {}), ("n2 m0.15", 2, {"tip_mass": 0.15}),
+              ("n2 m0.25", 2, {"tip_mass": 0.25}), ("n4 m0.15", 4, {"tip_mass": 0.15}),
+              ("n4 m0.25", 4, {"tip_mass": 0.25}),
+              ("n2 K x0.7", 2, {"gear_stiffness": 0.7 * K}),
+              ("n2 K x1.5", 2, {"gear_stiffness": 1.5 * K})]
+R2R_CASES = [("n2 m0.15", 2, {"tip_mass": 0.15}), ("n2 m0.2", 2, {}),
+             ("n2 m0.25", 2, {"tip_mass": 0.25}), ("n4 m0.15", 4, {"tip_mass": 0.15}),
+             ("n4 m0.2", 4, {}), ("n4 m0.25", 4, {"tip_mass": 0.25}),
+             ("n2 K x0.7", 2, {"gear_stiffness": 0.7 * K}),
+             ("n2 K x1.5", 2, {"gear_stiffness": 1.5 * K})]
+
+
+def plant(n, **changes):
+    return fa.FlexiblePlant(fa.ArmModel(P.replace(**changes), n))
+
+
+def alternation(tau, window=100):
+    """Largest sample-rate (Nyquist) component of the torque over windows of 100 samples,
+    N m, on the detrended torque h_k = tau_k - (tau_k-1 + tau_k+1)/2."""
+    h = tau[1:-1] - 0.5 * (tau[:-2] + tau[2:])
+    nwin = h.size // window
+    if nwin == 0:
+        return 0.0
+    t = h[:nwin * window].reshape(nwin, window)
+    return float(np.max(np.abs(t @ (-1.0) ** np.arange(window)) / (2 * window)))
+
+
+def run(ctrl, pl, duration, tip_vibration=False, disturbance=E):
+    tic = time.perf_counter()
+    res = fa.simulate(pl, ctrl, duration, disturbance)
+    m = run_metrics(res, 1.0, ctrl.reference, with_tip_vibration=tip_vibration)
+    tau = res.tau[:-1]
+    keep = ("status", "max_abs_error_deg", "tip_vibration_mm", "residual_tip_mm",
+            "hub_error_deg", "max_abs_torque_Nm", "torque_tv_per_s")
+    out = {k: m.get(k) for k in keep}
+    out["alternation_Nm"] = alternation(tau[res.t[:-1] >= 1.0]) if res.success else None
+    out["wall_s"] = time.perf_counter() - tic
+    return out, res
+
+
+def fmt(d):
+    return {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in d.items()}
+
+
+def sine(rules=None, feedback="lqg", cases=SINE_CASES, duration=5.0):
+    rules = RigRules() if rules is None else rules
+    task = RigTask.sine(duration=duration)
+    ctrl, info = design_rig(DESIGN, SENSORS, task, rules, feedback)
+    out = {"design": info}
+    for label, n, ch in cases:
+        out[label], _ = run(ctrl, plant(n, **ch), duration, tip_vibration=True)
+        print(f"sine {feedback} {label:10s}", fmt(out[label]), flush=True)
+    return out
+
+
+def rest_to_rest(rules=None, feedback="lqg", cases=R2R_CASES, duration=3.5):
+    rules = RigRules() if rules is None else rules
+    ctrl, info = design_rig(DESIGN, SENSORS, RigTask.rest_to_rest(duration=duration), rules,
+                            feedback)
+    out = {"design": info}
+    for label, n, ch in cases:
+        out[label], _ = run(ctrl, plant(n, **ch), duration)
+        print(f"r2r  {feedback} {label:10s}", fmt(out[label]), flush=True)
+    return out
+
+
+def hold(rules=None, masses=(0.2,)):
+    """n = 8, modal damping 0.001: the move, then 20 s of hold, per 2 s block."""
+    rules = RigRules() if rules is None else rules
+    duration = 21.5
+    ctrl, _ = design_rig(DESIGN, SENSORS, RigTask.rest_to_rest(duration=duration), rules)
+    out = {}
+    for mass in masses:
+        pl = plant(8, modal_damping=0.001, tip_mass=mass)
+        _, res = run(ctrl, pl, duration)
+        t, e, tau = res.t[:-1], np.degrees(res.error[:-1]), res.tau[:-1]
+        blocks = []
+        for b0 in np.arange(1.5, duration - 1e-9, 2.0):
+            w = (t >= b0) & (t < b0 + 2.0)
+            blocks.append({"t0": float(b0), "hub_error_deg": float(np.abs(e[w]).max()),
+                           "tip_mm": float(1e3 * np.abs(res.u_tip[:-1][w]).max()),
+                           "tv_per_s": float(np.abs(np.diff(tau[w])).sum() / 2.0),
+                           "alternation_Nm": alternation(tau[w])})
+        out[f"m{mass}"] = blocks
+        for b in blocks:
+            print(f"hold m{mass} t0 {b['t0']:5.1f}", fmt(b), flush=True)
+    return out
+
+
+def linear(rules=None):
+    """Spectral radius on n = 2, 4, 8 plants (modal damping 0.001 and 0), spillover."""
+    rules = RigRules() if rules is None else rules
+    out = {}
+    for kind, task in (("sine", RigTask.sine()), ("r2r", RigTask.rest_to_rest())):
+        ctrl, _ = design_rig(DESIGN, SENSORS, task, rules)
+        for n in (2, 4, 8):
+            for zeta in (0.001, 0.0):
+                for mass in (0.15, 0.2, 0.25):
+                    pm = fa.ArmModel(P.replace(modal_damping=zeta, tip_mass=mass), n)
+                    _, z, _ = analysis.measured_closed_loop(ctrl, pm)
+                    out[f"{kind} n{n} zeta{zeta} m{mass}"] = float(np.abs(z).max())
+        pm = fa.ArmModel(P.replace(modal_damping=0.001), 8)
+        out[f"{kind} spillover n8"] = analysis.spillover(ctrl, pm)
+        w = np.array([20.0, np.pi / ctrl.sample_time * 0.999])
+        g = analysis.controller_response(ctrl, w)
+        out[f"{kind} channel gain 20 rad/s, Nyquist"] = dict(zip(
+            SENSORS.labels(), [list(map(float, g[:, j])) for j in range(g.shape[1])],
+            strict=True))
+        out[f"{kind} noise budget"] = analysis.noise_budget(ctrl, DESIGN)
+        out[f"{kind} E response (hub rad, tip m)"] = analysis.disturbance_response(
+            ctrl, DESIGN, DESIGN.slow_inertia * 20.0 / P.gear_ratio)
+    for k, v in out.items():
+        print(k, v if not isinstance(v, float) else f"{v:.6f}", flush=True)
+    return out
+
+
+def main(argv):
+    which = [a for a in argv[1:] if not a.startswith("--")] or ["sine", "r2r", "hold",
+                                                               "linear"]
+    results = {}
+    if "sine" in which:
+        results["sine"] = sine()
+    if "r2r" in which:
+        results["r2r"] = rest_to_rest()
+    if "hold" in which:
+        results["hold"] = hold()
+    if "linear" in which:
+        results["linear"] = linear()
+    if "compare" in which:
+        results["compare_sine"] = sine(feedback="composite", cases=SINE_CASES[:4])
+        results["compare_r2r"] = rest_to_rest(feedback="composite", cases=R2R_CASES[:5])
+    if "variants" in which:
+        sim = RigRules(reference_state="simulated")
+        results["sine_simulated_ref"] = sine(sim, cases=SINE_CASES[:4])
+        results["r2r_simulated_ref"] = rest_to_rest(sim, cases=R2R_CASES[:5])
+        for k in (1, 3):
+            results[f"r2r_k{k}"] = rest_to_rest(RigRules(payload_models=k),
+                                                cases=R2R_CASES[:3])
+    if "--json" in argv:
+        path = argv[argv.index("--json") + 1]
+        with open(path, "w") as fh:
+            json.dump(results, fh, indent=1, default=lambda o: np.asarray(o).tolist())
+
+
+if __name__ == "__main__":
+    main(sys.argv)
