@@ -197,6 +197,11 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
     limit = rules.torque_limit
     if task.kind == "sine":
         sine = Sine(task.amplitude, task.frequency)
+        if limit:
+            # the sine itself first: a reference the limit cannot follow is refused as such,
+            # not as the resonance of the beam it would excite
+            ff.inverse_dynamics(model, sine, 1.0 / task.frequency, Ts, torque_limit=limit,
+                                margin=margin)
         orbit = ff.periodic_orbit(model, sine)
         plan = ff.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
         length = task.duration + Ts
