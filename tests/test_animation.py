@@ -108,7 +108,7 @@ def test_exaggerate_scales_the_modal_amplitudes(run):
         a.close()
 
 
-@pytest.mark.parametrize("nl", NONLINEARITIES)
+@pytest.mark.parametrize("nl", [nl for nl in NONLINEARITIES if nl != "elastica"])
 def test_beam_position_is_deflection_plus_foreshortening(nl):
     model = ArmModel(n_modes=3, nonlinearity=nl)
     rng = np.random.default_rng(3)
@@ -131,6 +131,32 @@ def test_beam_position_is_deflection_plus_foreshortening(nl):
         np.testing.assert_allclose(axial, xs + short, atol=1e-14)
     # deflection of an array of states is the deflection of each
     np.testing.assert_allclose(model.deflection(x, xs)[1], model.deflection(x[1], xs))
+
+
+def test_elastica_beam_position_integrates_the_tangent():
+    """"elastica": the beam at arc length s is int_0^s (cos alpha, sin alpha) in the hub
+    frame.  Against a 20,001-point trapezoidal rule of the same integral (error ~2e-10 m
+    at 3 cm modal amplitudes) to 1e-9 m; its last station is tip_position (to rounding),
+    and deflection() is its transverse part."""
+    model = ArmModel(n_modes=3, nonlinearity="elastica")
+    rng = np.random.default_rng(3)
+    x = np.stack([model.rest_state(th) for th in (0.4, -2.0)])
+    x[:, model.layout.q] = rng.normal(scale=0.03, size=(2, 3))
+    L = model.params.length
+    xs = np.linspace(0.0, L, 9)
+    pts = model.beam_position(x, xs)
+    assert pts.shape == (2, 9, 2)
+    np.testing.assert_allclose(pts[:, -1], model.tip_position(x), rtol=0, atol=1e-14)
+    s = np.linspace(0.0, L, 20001)
+    for k in range(2):
+        th, q = x[k, 1], x[k, model.layout.q]
+        alpha = th + q @ model.modes.shape(s, 1)
+        for comp, f in ((0, np.cos(alpha)), (1, np.sin(alpha))):
+            cum = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(s))])
+            np.testing.assert_allclose(pts[k, :, comp], np.interp(xs, s, cum), atol=1e-9)
+        c, sn = np.cos(th), np.sin(th)
+        trans = -pts[k, :, 0] * sn + pts[k, :, 1] * c
+        np.testing.assert_allclose(trans, model.deflection(x[k], xs), atol=1e-14)
 
 
 def test_gif_delays_keep_real_time_at_any_fps(run):

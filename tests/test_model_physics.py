@@ -365,7 +365,12 @@ def _sympy_accelerations(model):
     return numeric_accelerations(M, f, [*Q, *V, s["tauM"], s["tauJ"]], num)
 
 
-@pytest.mark.parametrize("nonlinearity", NONLINEARITIES)
+# the displacement-field models; "elastica" (the tangent-angle field) has its own sympy
+# derivation from the inertial positions in tests/test_elastica.py
+DISPLACEMENT_MODELS = tuple(nl for nl in NONLINEARITIES if nl != "elastica")
+
+
+@pytest.mark.parametrize("nonlinearity", DISPLACEMENT_MODELS)
 def test_equations_of_motion_match_sympy_lagrange(nonlinearity):
     """ArmModel.accelerations vs Lagrange's equations derived by sympy from eq. (4)-(5).
 
@@ -559,15 +564,18 @@ def test_energy_decreases_with_damping():
 @pytest.mark.parametrize("nonlinearity", NONLINEARITIES)
 def test_compiled_rhs_matches_model(nonlinearity):
     """FlexiblePlant(model).rhs (numba kernel) == ArmModel.rhs; measured <= 1.1e-14
-    per-component relative; asserted 1e-12."""
+    per-component relative; asserted 1e-12.  "elastica": measured 1.4e-12, asserted
+    1e-11 (its kernel solves by Cholesky of the rows of Z = R X, the reference by LU of
+    X^T W X; cond(M) ~ 1e3, tests/test_elastica.py)."""
     model = _model(DAMPED3, 3, nonlinearity)
     plant = FlexiblePlant(model)
     rng = np.random.default_rng(11)
+    rtol = 1e-11 if nonlinearity == "elastica" else 1e-12
     for _ in range(30):
         x = _state(model, rng, q_tip=0.05, rate=5.0)
         tau = rng.uniform(-0.2, 0.2)
         np.testing.assert_allclose(plant.rhs(0.3, x, tau), model.rhs(0.3, x, tau),
-                                   rtol=1e-12, atol=0)
+                                   rtol=rtol, atol=0)
 
 
 # --- linearisation ------------------------------------------------------------------------

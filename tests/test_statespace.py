@@ -39,7 +39,9 @@ def test_states_inputs_outputs_are_named_and_A_B_are_the_linearisation():
 def test_output_rows_are_the_model_outputs(nl):
     """The linear outputs are exact (1e-13 relative); the tip acceleration row is the
     derivative of the nonlinear accelerometer output at rest (central difference, step
-    1e-7: agreement 1e-6 relative) and equals L ddtheta_J + ddu_tip by hand."""
+    1e-7: agreement 1e-6 relative) and equals L ddtheta_J + ddu_tip by hand.  The tip
+    deflection of "elastica", int sin(alpha), is not linear in q: its row is its exact
+    linear part phi(L).q, which is the displacement models' tip deflection."""
     model = fa.ArmModel(P, 3, nl)
     sys = model.statespace()
     C, D = np.asarray(sys.C), np.asarray(sys.D)
@@ -47,7 +49,9 @@ def test_output_rows_are_the_model_outputs(nl):
     for _ in range(5):
         x = rng.normal(size=model.layout.size) * 1e-3
         y = C @ x
-        ref = [x[0], x[1], model.tip_deflection(x), model.root_strain(x)]
+        u = (x[model.layout.q] @ model.modes.tip if nl == "elastica"
+             else model.tip_deflection(x))
+        ref = [x[0], x[1], u, model.root_strain(x)]
         np.testing.assert_allclose(y[:4], ref, rtol=1e-13, atol=0)
     assert np.all(D[:4] == 0)
     A = np.asarray(sys.A)
@@ -63,13 +67,13 @@ def test_output_rows_are_the_model_outputs(nl):
     assert D[4, 0] == 0  # the motor torque reaches the tip only through the gear spring
 
 
-@pytest.mark.parametrize("nl", ["stiffened", "paper"])
+@pytest.mark.parametrize("nl", ["elastica", "stiffened", "paper"])
 def test_tip_acceleration_is_the_second_derivative_of_the_tip_motion(nl):
     """Nonlinear: on a DOP853 trajectory (rtol 1e-12) of a large, fast motion (hub to
     17 rad/s, tip deflected by 25 cm, peak tip acceleration 96 m/s^2), the accelerometer
     output equals the second central difference of the simulated tip position (step
     2e-4 s) projected on the normal of the beam at the tip.  Measured 3.3e-6 of the peak
-    (stiffened; 2.2e-6 paper), falling as the step squared (8e-7 at 1e-4 s): the
+    (stiffened; 2.2e-6 paper, 3.5e-6 elastica), falling as the step squared (8e-7 at 1e-4 s): the
     difference's own error.  Asserted 2e-5."""
     model = fa.ArmModel(P, 2, nl)
 
@@ -85,14 +89,10 @@ def test_tip_acceleration_is_the_second_derivative_of_the_tip_motion(nl):
         x = sol.sol(t)
         r = [model.tip_position(sol.sol(t + k * h)) for k in (-1, 0, 1)]
         acc = (r[2] - 2 * r[1] + r[0]) / h**2
-        # the beam's tangent at the tip, in the plane, from the model's own tip kinematics
-        q = x[2:2 + model.n_modes]
-        s = q @ model.modes.tip_slope
-        ta = 1 - 0.5 * s * s if nl == "stiffened" else 1.0
-        th = x[1]
-        t_hub = np.array([ta, s]) / np.hypot(ta, s)
-        normal = np.array([-np.sin(th) * t_hub[0] - np.cos(th) * t_hub[1],
-                           np.cos(th) * t_hub[0] - np.sin(th) * t_hub[1]])
+        # the beam's tangent at the tip, in the plane, from the model's own tip kinematics:
+        # the direction of (1 - u'^2/2, u') (stiffened), (1, u') (paper), alpha(L) (elastica)
+        psi = x[1] + model.tip_slope(x)
+        normal = np.array([-np.sin(psi), np.cos(psi)])
         ours = model.tip_acceleration(x, torque(t))
         worst = max(worst, abs(ours - acc @ normal))
         peak = max(peak, abs(ours))

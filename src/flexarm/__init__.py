@@ -13,7 +13,8 @@ separate object with a narrow interface, are re-exported here:
 * controllers (:class:`SMC`, :class:`FuzzySMC`, :class:`FastFeedback`,
   :class:`Composite`, :class:`PD`, :class:`ComputedTorque`, :class:`OpenLoop`), and
   :func:`design_flexible`, the documented design rules for the full flexible plant;
-* :func:`simulate` with :class:`FlexiblePlant` / :class:`RigidPlant`, :class:`RK4`,
+* :func:`simulate` with :class:`FlexiblePlant` / :class:`RigidPlant`, :class:`ETD4` /
+  :class:`RK4`,
   :class:`Recorder`, :class:`Sensor`, :class:`Disturbance`.
 """
 
@@ -51,6 +52,7 @@ from .control import (
 )
 from .errors import ConfigError, DesignError, FlexarmError, SimulationDiverged
 from .sim import (
+    ETD4,
     RK4,
     Disturbance,
     FlexiblePlant,
@@ -67,7 +69,8 @@ __all__ = [
     "SingularPerturbation", "controllable", "SMC", "FuzzySMC", "PD", "ComputedTorque",
     "OpenLoop", "FastFeedback", "Composite", "fast_lqr", "fuzzy_delta_rho",
     "PAPER_FAST_GAIN", "Sine", "Quintic", "TableReference", "NoReference", "FlexiblePlant",
-    "RigidPlant", "Disturbance", "RK4", "Recorder", "Sensor", "SimulationResult", "simulate",
+    "RigidPlant", "Disturbance", "RK4", "ETD4", "Recorder", "Sensor", "SimulationResult",
+    "simulate",
     "ConfigError", "DesignError", "FlexarmError", "SimulationDiverged", "FlexibleDesign",
     "design_flexible", "__version__",
 ]

@@ -23,7 +23,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _arm_from(args):
-    from .arm import ArmParameters
+    from .arm import NONLINEARITIES, ArmParameters
     from .io.tomlfile import load_toml
     from .scenario import resolve_model
 
@@ -33,7 +33,7 @@ def _arm_from(args):
         nl = st["model"]["nonlinearity"]
         params = ArmParameters(**st["arm"])
     else:
-        n, nl, params = 2, "stiffened", ArmParameters()
+        n, nl, params = 2, NONLINEARITIES[0], ArmParameters()
     if args.n_modes is not None:
         n = args.n_modes
     if getattr(args, "nonlinearity", None):
@@ -264,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print JSON to stdout")
     m.add_argument("--plot", help="write the mode shapes (paper Fig. 6) to this PNG")
     m.add_argument("--nonlinearity",
-                   help="plant model (default: the config's, else stiffened)")
+                   help="plant model (default: the config's, else elastica)")
     m.add_argument("--hub-speed", help="comma-separated steady hub speeds (rad/s) at which to "
                    "list the chain frequencies of every model option")
     m.add_argument("--campbell", help="write a Campbell diagram (frequencies vs hub speed, "

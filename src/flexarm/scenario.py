@@ -32,7 +32,17 @@ from .control import (
 from .control.references import read_csv_columns
 from .errors import ConfigError
 from .io.tomlfile import load_toml
-from .sim import DISTURBANCE_ENTRIES, RK4, Disturbance, FlexiblePlant, Recorder, RigidPlant
+from .sim import (
+    DISTURBANCE_ENTRIES,
+    ETD4,
+    INTEGRATORS,
+    RK4,
+    Disturbance,
+    FlexiblePlant,
+    Recorder,
+    RigidPlant,
+)
+from .sim.integrator import check_etd4, default_integrator_name, make_integrator
 
 __all__ = ["Scenario", "load_scenario", "resolve", "resolve_model", "build"]
 
@@ -49,11 +59,13 @@ _LIST = "list"
 _STRLIST = "strlist"
 
 MODEL_KEYS = {"n_modes": (_INT, 2, 1, MAX_MODES),
-              "nonlinearity": (_STR, "stiffened", NONLINEARITIES, None)}
+              "nonlinearity": (_STR, NONLINEARITIES[0], NONLINEARITIES, None)}
 SIM_KEYS = {
     "plant": (_STR, "flexible", ("flexible", "rigid"), None),
     "duration": (_NUM, 5.0, 0.0, 1e5),
     "record_rate": (_NUM, 1000.0, 0.0, 1e7),
+    # None: the default for the model and plant (flexarm.sim.integrator.default_integrator)
+    "integrator": (_STR, None, INTEGRATORS, None),
     "omega_h": (_NUM, 0.5, 0.0, 2.0),
     "theta_J0": (_NUM, 0.0, -1e4, 1e4),
     "dtheta_J0": (_NUM, 0.0, -1e4, 1e4),
@@ -245,6 +257,11 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
         raise ConfigError("simulation.record_rate = 0 is out of range: must be > 0 (Hz)")
     if sim["omega_h"] <= 0:
         raise ConfigError("simulation.omega_h = 0 is out of range: must be > 0 and <= 2")
+    nl, rigid = out["model"]["nonlinearity"], sim["plant"] == "rigid"
+    if sim["integrator"] is None:
+        sim["integrator"] = default_integrator_name(nl, rigid)
+    elif sim["integrator"] == "etd4":
+        check_etd4(nl, rigid)
     N = out["arm"]["gear_ratio"]
     if sim["theta_M0"] is None:
         sim["theta_M0"] = N * sim["theta_J0"]
@@ -372,7 +389,7 @@ class Scenario:
     plant: object
     controller: object
     disturbance: Disturbance
-    integrator: RK4
+    integrator: RK4 | ETD4
     recorder: Recorder
     sensor: Sensor
     duration: float
@@ -465,7 +482,9 @@ def build(settings: dict) -> Scenario:
                         sim["noise_std"], sim["seed"])
     else:
         sensor = SensorSet.from_settings(st["sensors"])
-    return Scenario(st, model, cmodel, plant, controller, disturbance, RK4(sim["omega_h"]),
+    integrator = make_integrator(sim["integrator"] or default_integrator_name(nl, plant.rigid),
+                                 sim["omega_h"])
+    return Scenario(st, model, cmodel, plant, controller, disturbance, integrator,
                     Recorder(sim["record_rate"]), sensor, sim["duration"], x0)
 
 

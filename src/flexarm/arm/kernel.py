@@ -1,11 +1,14 @@
 """Compiled right-hand sides of the plants and the fixed-step integrator between samples.
 
 These mirror :meth:`flexarm.arm.ArmModel.accelerations` (the readable reference) and
-are tested against it.  The plant arrays are
-``(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm)``, see
-:meth:`flexarm.sim.plant.FlexiblePlant.arrays`:
+are tested against it.  The plant arrays are the 17-tuple
+``(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm)`` of
+:meth:`flexarm.sim.plant.FlexiblePlant.arrays`.  Every plant kind gets the same tuple, the
+slots of the other kinds as empty arrays of the right dimensions, so that one compiled
+loop serves all of them:
 
-* ``sp`` packs the scalar parameters (indices ``SP_*`` below);
+* ``sp`` packs the scalar parameters (indices ``SP_*`` below); ``sp[SP_KIND]`` is the
+  plant kind (``KIND_*``: the link model of the compiled right-hand side);
 * ``h``, ``w2``, ``mc``, ``C``: hub-mode coupling, Omega^2, 2 zeta Omega, and the matrix C of
   the quadratic models (``M_u - G`` for the stiffened ones);
 * ``pm`` (P,), ``pphi`` (P, n), ``pD`` (P, n, n): the mass points of the ``"stiffened"``
@@ -13,10 +16,18 @@ are tested against it.  The plant arrays are
 * ``pb`` (Q, 2n+1), ``pS`` (r, n, n): the quartic curvature energy V_4 of the
   ``"stiffened"`` model (``Link.kernel_bending``), either as bending points, rows
   ``[EI w_k, phi''(x_k), phi'(x_k)]``, or compressed, V_4 = 1/2 sum_j (q^T S_j q)^2 (see
-  ``flexarm.arm.quadrature.compressed_bending``); one of the two is empty, both are for the other
-  models (their V is 1/2 q^T Omega^2 q);
-* ``wk``: scratch space of the ``"stiffened"`` link solve ((n+1)^2 + 2n + 1 values), so
-  that the RHS allocates nothing.  It is written by every call: one array tuple per loop;
+  ``flexarm.arm.quadrature.compressed_bending``); one of the two is empty, both are for
+  the other models (their V is 1/2 q^T Omega^2 q);
+* ``em`` (n+1, n+1), ``et`` (nq, n+1), ``er`` (nq, nq): the ``"elastica"`` link on its nq
+  nodes (:class:`flexarm.arm.quadrature.ElasticaQuadrature`), see :func:`elastica_link`:
+  the constant mass correction dM, the rows (1, phi'(s_j)), and R^T, R the upper
+  Cholesky factor of the mass kernel (R^T R = W); empty ((0, 0), (0, n+1), (0, 0)) for
+  the other models;
+* ``ex``, ``ez`` (nq, 2n+4): the ``"elastica"`` link's scratch for its matrices X and
+  Z = R X (two arrays, see :func:`elastica_link`); (0, 2n+4) for the other models;
+* ``wk``: scratch space of the link solves, :func:`scratch_size` values, so that the RHS
+  allocates nothing.  ``wk``, ``ex`` and ``ez`` are written by every call: one array
+  tuple per loop;
 * ``nm``: the size marker of :func:`size_marker` (the mode count as a tuple length).
 """
 
@@ -28,8 +39,12 @@ from numba import njit
 from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
 
 # indices into the scalar parameter array ``sp``
-SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH, SP_EXACT = range(10)
+SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH, SP_KIND = range(10)
 SP_SIZE = 10
+
+# plant kinds (sp[SP_KIND]; ``Link.kernel_kind`` of flexarm.arm.link): the quadratic
+# models ("stiffened_second_order", "paper", "linear"), "stiffened", "elastica"
+KIND_QUADRATIC, KIND_STIFFENED, KIND_ELASTICA = 0, 1, 2
 
 # disturbance entry points
 ENTRY_ACCELERATION, ENTRY_JOINT, ENTRY_MOTOR = 0, 1, 2
@@ -37,10 +52,17 @@ ENTRY_ACCELERATION, ENTRY_JOINT, ENTRY_MOTOR = 0, 1, 2
 # measurement channels of the rig's sensors (flexarm.arm.sensors)
 CH_MOTOR_ENCODER, CH_JOINT_ENCODER, CH_STRAIN, CH_ACCELEROMETER = range(4)
 
+# the tip kinematics of tip_normal_acceleration (ta[1]): the displacement field with the
+# tip at (L, u) or drawn in by the foreshortening, or the elastica's tangent-angle field
+TIP_FLAT, TIP_DRAWN_IN, TIP_ELASTICA = 0, 1, 2
 
-def scratch_size(n: int) -> int:
-    """Length of the ``wk`` scratch array for n modes."""
-    return (n + 1) * (n + 1) + 2 * n + 1
+
+def scratch_size(n: int, nq: int = 0) -> int:
+    """Length of the ``wk`` scratch array for n modes (and nq elastica nodes): the
+    stiffened solve's M | f | w ((n+1)^2 + 2n + 1) or the elastica's M | f | alpha, cos,
+    sin, omega^2 at the nodes ((n+1)^2 + (n+1) + 4 nq), whichever is longer."""
+    m = n + 1
+    return max(m * m + 2 * n + 1, m * m + m + 4 * nq)
 
 
 # Mode counts up to this one get kernels compiled for that n (a separate specialisation
@@ -74,7 +96,8 @@ def disturbance_value(t, dp):
 
 
 @njit(cache=True, inline="always")
-def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, out):
+def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                        wk, nm, out):
     """Link accelerations (ddtheta_J, ddq) of the ``"stiffened"`` model into out[nd+1:].
 
     With w = D q, sigma = q.w, nu = dq.w, e = dq^T D dq, b = phi.q, db = phi.dq at each
@@ -183,8 +206,134 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm
                 wk[row + 1 + j] += mwi * wk[o_w + j]
     wk[0] = m11
     wk[o_f] = f0
-    # Cholesky M = L L^T: M read from the upper triangle, L written to the lower one,
-    # the reciprocals of L's diagonal on the diagonal
+    _cholesky_solve(wk, m, o_f, out, nd + 1)
+
+
+# Taylor coefficients of sin and cos to y^17 / y^16: truncation below 1e-19 relative on
+# |y| <= pi/4, the reduced range of sincos
+_S3, _S5, _S7, _S9 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0
+_S11, _S13 = -1.0 / 39916800.0, 1.0 / 6227020800.0
+_S15, _S17 = -1.0 / 1307674368000.0, 1.0 / 355687428096000.0
+_C4, _C6, _C8, _C10 = 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0
+_C12, _C14, _C16 = 1.0 / 479001600.0, -1.0 / 87178291200.0, 1.0 / 20922789888000.0
+
+
+@njit(cache=True, inline="always")
+def sincos(a):
+    """(cos a, sin a), branch-free so that a loop over the nodes vectorises (libm's calls
+    do not).
+
+    a = k pi/2 + y with k = round(2a/pi) and |y| <= pi/4 (Cody-Waite: pi/2 in two parts,
+    the first with 33 significant bits, so that k times it is exact for |k| < 2^20, i.e.
+    |a| < 1.6e6 rad); Taylor polynomials in y; the quadrant k mod 4 applied by arithmetic
+    blends instead of branches.  Within 5e-16 (absolute) of numpy on [-20, 20] rad
+    (``tests/test_elastica.py``); the tangent angles of a beam are a few rad at most.
+    """
+    k = np.floor(a * 0.6366197723675814 + 0.5)
+    y = (a - k * 1.5707963267341256) - k * 6.077100506506192e-11
+    y2 = y * y
+    s = y * (1.0 + y2 * (_S3 + y2 * (_S5 + y2 * (_S7 + y2 * (_S9 + y2 * (
+        _S11 + y2 * (_S13 + y2 * (_S15 + y2 * _S17))))))))
+    c = 1.0 + y2 * (-0.5 + y2 * (_C4 + y2 * (_C6 + y2 * (_C8 + y2 * (
+        _C10 + y2 * (_C12 + y2 * (_C14 + y2 * _C16)))))))
+    ki = np.int64(k)
+    q1 = float(ki & 1)                         # odd quadrant: (c, s) -> (-s, c)
+    sg = 1.0 - 2.0 * float((ki >> 1) & 1)      # quadrants 2, 3: both change sign
+    return sg * (c - q1 * (c + s)), sg * (s + q1 * (c - s))
+
+
+@njit(cache=True, inline="always")
+def elastica_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk,
+                  nm, out):
+    """Link accelerations (ddtheta_J, ddq) of the ``"elastica"`` model into out[nd+1:].
+
+    The mirror of :meth:`flexarm.arm.link.ElasticaLink.terms`: with c_j, s_j the cosine and
+    sine of the tangent angle alpha_j = phi'(s_j).q at node j and omega_j = et[j].dg its
+    rate of turn, the rows of X = [c P | s P | c omega^2 | s omega^2] (nq, 2n+4) and
+    Z = R X (R triangular: half the work of the reference's W X).  Since W = R^T R, the
+    reference's X^T W X and (W X)^T v are inner products of the rows of Z:
+
+        M = dM + Zc^T Zc + Zs^T Zs,     c = Zs^T z_{c omega^2} - Zc^T z_{s omega^2},
+
+    accumulated row by row; then the SPD (n+1) block is solved by Cholesky, as in
+    :func:`foreshortening_link`.  O(nq^2 (n + 2)) per call, nothing allocated.
+    """
+    n = mode_count(h, nm)
+    nd = n + 2
+    m = n + 1
+    nq = et.shape[0]
+    o_f = m * m                 # wk: M (m*m, upper triangle used) | f (m) | alpha, c, s,
+    o_a = o_f + m               # omega^2 at the nodes (nq each)
+    o_c = o_a + nq
+    o_s = o_c + nq
+    o_w = o_s + nq
+    dth = x[nd + 1]
+    # tangent angle and squared rate of turn at the nodes; their cosine and sine in a loop
+    # of their own (it vectorises); then the rows of X (na = 2m + 2 columns)
+    na = 2 * m + 2
+    for j in range(nq):
+        al = 0.0
+        om = dth
+        for i in range(n):
+            ph = et[j, 1 + i]
+            al += ph * x[2 + i]
+            om += ph * x[nd + 2 + i]
+        wk[o_a + j] = al
+        wk[o_w + j] = om * om
+    for j in range(nq):
+        c, s = sincos(wk[o_a + j])
+        wk[o_c + j] = c
+        wk[o_s + j] = s
+    for j in range(nq):
+        c = wk[o_c + j]
+        s = wk[o_s + j]
+        om2 = wk[o_w + j]
+        for a in range(m):
+            ph = et[j, a]
+            ex[j, a] = c * ph
+            ex[j, m + a] = s * ph
+        ex[j, 2 * m] = c * om2
+        ex[j, 2 * m + 1] = s * om2
+    # Z = R X, R upper triangular (er holds R^T), as rank-one row updates
+    # Z[k] += R[k, j] X[j], k <= j: the inner loop runs over the na columns (a compile-time
+    # length when n is, through the size marker).  X and Z are two separate arrays: in one
+    # shared buffer LLVM must assume they overlap, and the product ran 4.8x slower
+    # (measured, 809 against 169 ns at n = 2); the dot-product order (a reduction over j
+    # per entry, a serial FMA chain that does not vectorise) was 5x slower.
+    for k in range(nq):
+        for a in range(na):
+            ez[k, a] = 0.0
+    for j in range(nq):
+        for k in range(j + 1):
+            r = er[j, k]
+            for a in range(na):
+                ez[k, a] += r * ex[j, a]
+    # M starts from the constant part, f from the generalised forces
+    for a in range(m):
+        for b in range(a, m):
+            wk[a * m + b] = em[a, b]
+    wk[o_f] = f_hub
+    for i in range(n):
+        wk[o_f + 1 + i] = -w2[i] * x[2 + i] - mc[i] * x[nd + 2 + i]
+    # M += Zc^T Zc + Zs^T Zs and f -= Zs^T z_cw - Zc^T z_sw, row by row
+    for k in range(nq):
+        zcw = ez[k, 2 * m]
+        zsw = ez[k, 2 * m + 1]
+        for a in range(m):
+            za = ez[k, a]
+            zsa = ez[k, m + a]
+            wk[o_f + a] -= zsa * zcw - za * zsw       # minus the velocity forces
+            row = a * m
+            for b in range(a, m):
+                wk[row + b] += za * ez[k, b] + zsa * ez[k, m + b]
+    _cholesky_solve(wk, m, o_f, out, nd + 1)
+
+
+@njit(cache=True, inline="always")
+def _cholesky_solve(wk, m, o_f, out, o_out):
+    """Solve M z = f in place, M (m x m, row-major, upper triangle) in wk[:m*m] and f in
+    wk[o_f:o_f+m]; z to out[o_out:o_out+m].  M = L L^T: L written to the lower triangle,
+    the reciprocals of its diagonal on the diagonal."""
     for j in range(m):
         s = wk[j * m + j]
         for k in range(j):
@@ -210,7 +359,7 @@ def foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm
             a -= wk[k * m + i] * wk[o_f + k]
         a *= wk[i * m + i]
         wk[o_f + i] = a
-        out[nd + 1 + i] = a
+        out[o_out + i] = a
 
 
 @njit(cache=True, inline="always")
@@ -236,15 +385,28 @@ def _drive(t, x, tau_m, sp, dp, entry, out, nd):
 
 
 @njit(cache=True, inline="always")
-def stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
+def stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk,
+                  nm, dp, entry, out):
     """dx/dt of the ``"stiffened"`` n-mode plant (see model.ArmModel for the equations)."""
     nd = mode_count(h, nm) + 2
     f_hub = _drive(t, x, tau_m, sp, dp, entry, out, nd)
-    foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, out)
+    foreshortening_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                        wk, nm, out)
 
 
 @njit(cache=True, inline="always")
-def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
+def elastica_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk,
+                 nm, dp, entry, out):
+    """dx/dt of the ``"elastica"`` n-mode plant (flexarm.arm.link.ElasticaLink)."""
+    nd = mode_count(h, nm) + 2
+    f_hub = _drive(t, x, tau_m, sp, dp, entry, out, nd)
+    elastica_link(x, f_hub, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk,
+                  nm, out)
+
+
+@njit(cache=True, inline="always")
+def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk,
+                  nm, dp, entry, out):
     """dx/dt of the quadratic models: [[m11, h^T], [h, I]] [ddth; ddq] = [f1; f2], solved
     through the Schur complement (see model.ArmModel)."""
     n = mode_count(h, nm)
@@ -272,7 +434,8 @@ def quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, d
 
 
 @njit(cache=True, inline="always")
-def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
+def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm,
+              dp, entry, out):
     """Slow (rigid) model, eq. 22, in the flexible state layout: theta_M = N theta_J, q = 0.
 
     ddtheta = N tau / (I_0 + N^2 J_M) (+ the disturbance at its entry point).
@@ -298,14 +461,23 @@ def rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, e
 
 
 @njit(cache=True)
-def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out):
-    """dx/dt of whichever plant the arrays describe (single evaluations, tests)."""
+def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp,
+        entry, out):
+    """dx/dt of whichever plant the arrays describe (single evaluations, tests, the rig's
+    accelerometer)."""
+    kind = sp[SP_KIND]
     if sp[SP_RIGID] != 0.0:
-        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out)
-    elif sp[SP_EXACT] != 0.0:
-        stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out)
+        rigid_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk,
+                  nm, dp, entry, out)
+    elif kind == KIND_ELASTICA:
+        elastica_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                     wk, nm, dp, entry, out)
+    elif kind == KIND_STIFFENED:
+        stiffened_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                      wk, nm, dp, entry, out)
     else:
-        quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, out)
+        quadratic_rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                      wk, nm, dp, entry, out)
 
 
 # One compiled RK4 per plant kind, each with its own right-hand side inlined once: a
@@ -314,8 +486,8 @@ def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, 
 # it cost 2x, measured).  error_model="numpy": no zero-division checks in the hot
 # loop; a non-finite state is caught by the closed loop's divergence test instead.
 @njit(cache=True, error_model="numpy")
-def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                  dp, entry, work):
+def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+                  ex, ez, wk, nm, dp, entry, work):
     ns = 2 * mode_count(h, nm) + 4
     xt = work[4]
     for _ in range(nsteps):
@@ -330,8 +502,8 @@ def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            stiffened_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                          dp, entry, work[st])
+            stiffened_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                          ez, wk, nm, dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
@@ -339,8 +511,8 @@ def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                  dp, entry, work):
+def rk4_elastica(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+                 ex, ez, wk, nm, dp, entry, work):
     ns = 2 * mode_count(h, nm) + 4
     xt = work[4]
     for _ in range(nsteps):
@@ -355,8 +527,8 @@ def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            quadratic_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                          dp, entry, work[st])
+            elastica_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                         ez, wk, nm, dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
@@ -364,8 +536,8 @@ def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-              dp, entry, work):
+def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+                  ex, ez, wk, nm, dp, entry, work):
     ns = 2 * mode_count(h, nm) + 4
     xt = work[4]
     for _ in range(nsteps):
@@ -380,8 +552,33 @@ def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
                 for i in range(ns):
                     xt[i] = x[i] + c * kp[i]
                 ts = t + c
-            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                      dp, entry, work[st])
+            quadratic_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                          ez, wk, nm, dp, entry, work[st])
+        for i in range(ns):
+            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
+        t += hstep
+    return t
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+              ex, ez, wk, nm, dp, entry, work):
+    ns = 2 * mode_count(h, nm) + 4
+    xt = work[4]
+    for _ in range(nsteps):
+        for st in range(4):  # one call site: the RHS is inlined once
+            if st == 0:
+                for i in range(ns):
+                    xt[i] = x[i]
+                ts = t
+            else:
+                c = hstep if st == 3 else 0.5 * hstep
+                kp = work[st - 1]
+                for i in range(ns):
+                    xt[i] = x[i] + c * kp[i]
+                ts = t + c
+            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                      ez, wk, nm, dp, entry, work[st])
         for i in range(ns):
             x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
         t += hstep
@@ -389,42 +586,78 @@ def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
 
 
 @njit(cache=True)
-def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp,
-              entry, work):
+def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+              ex, ez, wk, nm, dp, entry, work):
     """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
 
     ``work`` is a (5, len(x)) scratch array.  The torque is held constant (ZOH).
     """
+    kind = sp[SP_KIND]
     if sp[SP_RIGID] != 0.0:
         return rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                         wk, nm, dp, entry, work)
-    if sp[SP_EXACT] != 0.0:
+                         em, et, er, ex, ez, wk, nm, dp, entry, work)
+    if kind == KIND_ELASTICA:
+        return rk4_elastica(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
+                            em, et, er, ex, ez, wk, nm, dp, entry, work)
+    if kind == KIND_STIFFENED:
         return rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                             pS, wk, nm, dp, entry, work)
+                             pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
     return rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                         wk, nm, dp, entry, work)
+                         em, et, er, ex, ez, wk, nm, dp, entry, work)
 
 
 def tip_kinematics(model):
-    """``ta`` of :func:`tip_normal_acceleration`: [L, draws_in, phi(L), phi'(L), D(L)]."""
+    """``ta`` of :func:`tip_normal_acceleration`, from the model's link:
+    [L, kind, phi(L) (n), phi'(L) (n), D(L) (n*n)], and for the elastica's kind its node
+    rule after that: [w (nq), phi'(s_j) (nq*n, row-major)]."""
     m = model.modes
-    draws_in = model.nonlinearity in ("stiffened", "stiffened_second_order")
-    return np.concatenate([[model.params.length, 1.0 if draws_in else 0.0], m.tip,
-                           m.tip_slope, np.ascontiguousarray(m.slope_gram).ravel()])
+    link = model.link
+    if link.kernel_kind == KIND_ELASTICA:
+        Q = link.quadrature
+        kind, extra = TIP_ELASTICA, [Q.w, np.ascontiguousarray(Q.slopes).ravel()]
+    else:
+        kind, extra = (TIP_DRAWN_IN if link.draws_in else TIP_FLAT), []
+    return np.concatenate([[model.params.length, float(kind)], m.tip, m.tip_slope,
+                           np.ascontiguousarray(m.slope_gram).ravel(), *extra])
 
 
 @njit(cache=True, inline="always")
 def tip_normal_acceleration(x, dx, ta):
     """Inertial tip acceleration normal to the beam from the state x and its derivative dx.
 
-    The compiled mirror of :func:`flexarm.arm.outputs.tip_acceleration` (its docstring has
-    the formula); ``ta`` from :func:`tip_kinematics`.
+    The compiled mirror of the links' ``tip_normal_acceleration``
+    (:func:`flexarm.arm.outputs.tip_acceleration`; their docstrings have the formulas);
+    ``ta`` from :func:`tip_kinematics`.
     """
     ns = x.shape[0]
     n = (ns - 4) // 2
     nd = n + 2
     L = ta[0]
     o_t, o_s, o_d = 2, 2 + n, 2 + 2 * n
+    dth = x[nd + 1]
+    ddth = dx[nd + 1]
+    if ta[1] == TIP_ELASTICA:
+        # a_n = L ddth + phi(L).ddq + int [dom (cos d - 1) - om^2 sin d], d = alpha - alpha_L
+        o_w = o_d + n * n
+        nq = (ta.shape[0] - o_w) // (n + 1)
+        o_p = o_w + nq
+        alL = 0.0
+        an = L * ddth
+        for i in range(n):
+            alL += ta[o_s + i] * x[2 + i]
+            an += ta[o_t + i] * dx[nd + 2 + i]
+        for j in range(nq):
+            al = 0.0
+            om = dth
+            dom = ddth
+            for i in range(n):
+                ph = ta[o_p + j * n + i]
+                al += ph * x[2 + i]
+                om += ph * x[nd + 2 + i]
+                dom += ph * dx[nd + 2 + i]
+            d = al - alL
+            an += ta[o_w + j] * (dom * (np.cos(d) - 1.0) - om * om * np.sin(d))
+        return an
     b = 0.0
     db = 0.0
     ddb = 0.0
@@ -438,7 +671,7 @@ def tip_normal_acceleration(x, dx, ta):
         db += ta[o_t + i] * x[nd + 2 + i]
         ddb += ta[o_t + i] * dx[nd + 2 + i]
         s += ta[o_s + i] * x[2 + i]
-        if ta[1] != 0.0:
+        if ta[1] == TIP_DRAWN_IN:
             for j in range(n):
                 d = ta[o_d + i * n + j]
                 qDq += x[2 + i] * d * x[2 + j]
@@ -448,9 +681,7 @@ def tip_normal_acceleration(x, dx, ta):
     a = L - 0.5 * qDq
     da = -qDdq
     dda = -(dqDdq + qDddq)
-    tan = 1.0 - 0.5 * s * s if ta[1] != 0.0 else 1.0
-    dth = x[nd + 1]
-    ddth = dx[nd + 1]
+    tan = 1.0 - 0.5 * s * s if ta[1] == TIP_DRAWN_IN else 1.0
     ax = dda - 2.0 * dth * db - ddth * b - dth * dth * a
     ay = ddb + 2.0 * dth * da + ddth * a - dth * dth * b
     return (-s * ax + tan * ay) / np.sqrt(tan * tan + s * s)

@@ -7,9 +7,26 @@ accelerations.  Each ``[model] nonlinearity`` option is one link model;
 :class:`flexarm.arm.model.ArmModel` adds the motor and the harmonic drive to it.
 
 The link mass matrix :math:`M(q)` and the bending energy :math:`V_b` depend on the
-``nonlinearity`` option (``docs/stiffening.md`` has the derivations):
+``nonlinearity`` option (``docs/elastica.md`` and ``docs/stiffening.md`` have the
+derivations):
 
-* ``"stiffened"`` (the default): the geometrically consistent foreshortening model.  A
+* ``"elastica"`` (the default): the beam written in the angle of its tangent,
+  :math:`\alpha(s) = \sum_i q_i\phi_i'(s)`, arc length s, so that its kinematics
+  :math:`p(s) = \int_0^s(\cos\alpha, \sin\alpha)`, its curvature :math:`\alpha'` and its
+  inextensibility are exact.  The bending energy
+  :math:`V_b = \tfrac12\int EI\alpha'^2 = \tfrac12 q^T\Omega^2 q` is then exact *and*
+  quadratic, and all the geometric nonlinearity is in the mass matrix:
+
+  .. math::
+
+      M(q) = J_J e_1e_1^T + J_p jj^T + \iint W(s, s')\cos(\alpha(s) - \alpha(s'))\,
+             \tilde\phi(s)\tilde\phi(s')^T ds\,ds', \qquad
+      c = \iint W\sin(\alpha(s) - \alpha(s'))\,\omega(s')^2\,\tilde\phi(s)\,ds\,ds',
+
+  with :math:`\tilde\phi = (1, \phi')`, :math:`\omega = \tilde\phi^T\dot g` the
+  absolute rate of turn of the tangent and :math:`W(s, s')` the mass outboard of
+  :math:`\max(s, s')`, payload included (:class:`ElasticaLink`);
+* ``"stiffened"``: the geometrically consistent foreshortening model.  A
   point at :math:`x` sits at :math:`p = (a, b) = (x + s(x), u(x))` in the hub frame, with
   :math:`u = \phi(x)^Tq` and the axial foreshortening of the inextensible beam
   :math:`s(x) = -\tfrac12 q^T D(x) q`, :math:`D(x) = \int_0^x\phi'\phi'^T d\xi`.  The
@@ -95,17 +112,21 @@ from .modes import ModeSet
 from .parameters import ArmParameters
 from .quadrature import (
     BendingPoints,
+    ElasticaQuadrature,
     MassPoints,
     bending_points,
     compressed_bending,
     compressed_points,
+    elastica_quadrature,
     foreshortening_points,
+    slope_integral,
 )
 
-__all__ = ["NONLINEARITIES", "Link", "QuadraticLink", "ForeshortenedLink", "make_link"]
+__all__ = ["NONLINEARITIES", "Link", "QuadraticLink", "ForeshortenedLink", "ElasticaLink",
+           "make_link"]
 
 #: the plant models (kinetic and bending energy), the default first
-NONLINEARITIES = ("stiffened", "stiffened_second_order", "paper", "linear")
+NONLINEARITIES = ("stiffened", "elastica", "stiffened_second_order", "paper", "linear")
 
 
 class Link:
@@ -114,14 +135,29 @@ class Link:
     ``I0`` (rigid hub + beam + payload inertia), ``h`` (hub-mode coupling), ``omega``,
     ``omega2``, the modal damping ``modal_c = 2 zeta omega``, and ``C``, the coefficient of
     ``1/2 q^T C q dtheta_J^2`` in the kinetic energy (of its second-order expansion for
-    ``"stiffened"``: M_u - G, which fixes the linearisation about a steady spin).
+    ``"stiffened"`` and ``"elastica"``: M_u - G, which fixes the linearisation about a
+    steady spin).
+
+    Each link also brings its own kinematics, what :mod:`flexarm.arm.outputs` reads off a
+    state: :meth:`tip_transverse`, :meth:`tip_axial`, :meth:`tip_slope`,
+    :meth:`beam_points` and :meth:`tip_normal_acceleration`.  Those of this class are the
+    displacement field's, :math:`p(x) = (x + s(x), u(x))` in the hub frame with
+    :math:`u = \\phi(x)^Tq` and, when ``draws_in``, the second-order foreshortening of the
+    inextensible beam :math:`s(x) = -\tfrac12 q^TD(x)q`, :math:`D(x) = \\int_0^x
+    \\phi'\\phi'^T`, else :math:`s = 0`.
     """
 
     #: True when the kinetic energy is not quadratic in q (the compiled "exact" kernel)
     foreshortened = False
+    #: the plant kind of the compiled right-hand side (``flexarm.arm.kernel.KIND_*``)
+    kernel_kind = 0
 
-    def __init__(self, modes: ModeSet, params: ArmParameters, C: np.ndarray):
+    def __init__(self, modes: ModeSet, params: ArmParameters, C: np.ndarray,
+                 draws_in: bool = False):
         self.modes = modes
+        #: whether the beam's points are drawn in by the foreshortening (both stiffened
+        #: models) or keep their axial place x (``"paper"``, ``"linear"``)
+        self.draws_in = bool(draws_in)
         self.params = params
         self.zeta = np.array(params.damping_ratios(modes.n))
         self.I0 = params.hub_inertia_rigid
@@ -177,6 +213,65 @@ class Link:
         q = np.asarray(q)
         return self.omega2 * q + self.curvature_terms(q)[1]
 
+    # --- kinematics: what the outputs read (q may carry leading axes) -----------------
+    def tip_transverse(self, q):
+        """The tip's transverse coordinate in the hub frame, u(L) = phi(L).q (m)."""
+        return np.asarray(q) @ self.modes.tip
+
+    def tip_axial(self, q):
+        """The tip's axial coordinate in the hub frame, L - q^T D(L) q / 2 when drawn in,
+        else L (m)."""
+        q = np.asarray(q)
+        L = self.params.length
+        if not self.draws_in:
+            return np.full(q.shape[:-1], L, dtype=np.result_type(q, float))
+        return L - 0.5 * np.einsum("...i,ij,...j->...", q, self.modes.slope_gram, q)
+
+    def tip_slope(self, q):
+        """Angle of the beam's tangent at the tip in the hub frame (rad): the direction of
+        (a', b') = (1 - u'^2/2, u') when drawn in, else (1, u'), u' = phi'(L).q."""
+        s = np.asarray(q) @ self.modes.tip_slope
+        return np.arctan(s / (1.0 - 0.5 * s * s)) if self.draws_in else np.arctan(s)
+
+    def beam_points(self, q, xs):
+        """(axial, transverse) hub-frame coordinates of the beam at stations xs (m), each
+        of shape (..., len(xs)): (x_s + s(x_s), u(x_s))."""
+        q = np.asarray(q)
+        xs = np.atleast_1d(np.asarray(xs, dtype=float))
+        u = q @ self.modes.shape(xs)
+        ax = np.broadcast_to(xs, u.shape)
+        if self.draws_in:
+            ax = ax - 0.5 * np.einsum("...i,pij,...j->...p", q, slope_integral(self.modes, xs),
+                                      q)
+        return ax, u
+
+    def tip_normal_acceleration(self, q, dth, dq, ddth, ddq):
+        r"""Inertial acceleration of the tip along the beam's normal there (m/s^2), from the
+        state and its accelerations (one state; complex input allowed).
+
+        In the hub frame, turning at :math:`\dot\theta`, the tip's inertial acceleration is
+        :math:`\ddot p + 2\dot\theta\,J\dot p + \ddot\theta\,Jp - \dot\theta^2 p`
+        (:math:`J` the rotation by +90 deg): the elastic, Coriolis, rigid tangential and
+        centripetal parts, projected on the unit normal :math:`(-b', a')/|(a', b')|` of the
+        tip's tangent.  At rest it is :math:`L\ddot\theta_J + \ddot u(L)`.
+        """
+        tip, slope = self.modes.tip, self.modes.tip_slope
+        b, db, ddb = q @ tip, dq @ tip, ddq @ tip
+        s = q @ slope                                   # u'(L)
+        if self.draws_in:
+            D = self.modes.slope_gram
+            a = self.params.length - 0.5 * (q @ D @ q)
+            da = -(q @ D @ dq)
+            dda = -(dq @ D @ dq + q @ D @ ddq)
+            ta = 1.0 - 0.5 * s * s
+        else:
+            a = self.params.length
+            da = dda = 0.0 * b
+            ta = 1.0 + 0.0 * s
+        ax = dda - 2.0 * dth * db - ddth * b - dth * dth * a
+        ay = ddb + 2.0 * dth * da + ddth * a - dth * dth * b
+        return (-s * ax + ta * ay) / np.sqrt(ta * ta + s * s)
+
 
 class QuadraticLink(Link):
     """``"stiffened_second_order"``, ``"paper"`` and ``"linear"``: kinetic energy quadratic in
@@ -220,6 +315,11 @@ class ForeshortenedLink(Link):
     bending energy of the exact curvature to fourth order (module docstring)."""
 
     foreshortened = True
+    kernel_kind = 1
+
+    def __init__(self, modes: ModeSet, params: ArmParameters, C: np.ndarray,
+                 draws_in: bool = True):
+        super().__init__(modes, params, C, draws_in)
 
     @cached_property
     def kernel_bending(self):
@@ -312,6 +412,150 @@ class ForeshortenedLink(Link):
         return acc[0], acc[1:]
 
 
+class ElasticaLink(Link):
+    r"""``"elastica"``: the beam in the angle of its tangent, exact kinematics, exact and
+    quadratic bending energy (module docstring; ``docs/elastica.md`` has the derivation).
+
+    The tangent angle relative to the hub is :math:`\alpha(s) = \sum_i q_i\phi_i'(s)`
+    at arc length s, in the slopes of the same clamped-mass modes, so for small q the
+    transverse displacement is :math:`\phi(s)^Tq` and the coordinates mean what they mean
+    in the other options.  On the nodes of :attr:`quadrature` (nq Gauss points, spectral
+    integration matrix S, mass kernel :math:`\mathcal W`), with :math:`c_j, s_j` the
+    cosine and sine of the tangent angle at node j, :math:`X_c = \mathrm{diag}(c)P`,
+    :math:`X_s = \mathrm{diag}(s)P` (P the rows :math:`(1, \phi'(s_j))`) and
+    :math:`\omega = P\dot g` the rate of turn of the tangents,
+
+    .. math::
+
+        M = \Delta M + X_c^T\mathcal W X_c + X_s^T\mathcal W X_s, \qquad
+        c = (\mathcal W X_s)^T(c\circ\omega^2) - (\mathcal W X_c)^T(s\circ\omega^2),
+
+    :math:`\Delta M = M_{lin} - P^T\mathcal W P` the constant correction that makes
+    :math:`M(0) = M_{lin} = [[I_0, h^T], [h, I]]` exactly for any nq: the linearisation
+    about rest is the ``"linear"`` model's by construction, and the quadrature carries only
+    the geometric part, of order :math:`q^2`.  :math:`M(q)` is a Gram matrix of the
+    velocity field, positive definite for every q.  O(nq^2 n) per evaluation.
+
+    ``nq`` overrides the node rule :func:`flexarm.arm.quadrature.elastica_nodes` (tests).
+    """
+
+    kernel_kind = 2
+
+    def __init__(self, modes: ModeSet, params: ArmParameters, C: np.ndarray,
+                 nq: int | None = None):
+        super().__init__(modes, params, C, draws_in=False)
+        self._nq = nq
+
+    @cached_property
+    def quadrature(self) -> ElasticaQuadrature:
+        """Nodes, weights, mass kernel and constant correction of the link."""
+        return elastica_quadrature(self.modes, self._nq)
+
+    def terms(self, q, dth=None, dq=None):
+        """(M(q), c(q, dg)) of the link, c None without rates.  Works on complex input."""
+        Q = self.quadrature
+        al = Q.slopes @ q
+        co, si = np.cos(al), np.sin(al)
+        Xc = co[:, None] * Q.P
+        Xs = si[:, None] * Q.P
+        Yc = Q.W @ Xc
+        Ys = Q.W @ Xs
+        M = Xc.T @ Yc + Xs.T @ Ys + Q.dM
+        M = 0.5 * (M + M.T)                              # exactly symmetric
+        if dq is None:
+            return M, None
+        om = Q.P[:, 0] * dth + Q.slopes @ dq            # rate of turn at the nodes
+        om2 = om * om
+        return M, Ys.T @ (co * om2) - Yc.T @ (si * om2)
+
+    def mass(self, q) -> np.ndarray:
+        """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
+        return self.terms(q)[0]
+
+    def velocity_forces(self, q, dth, dq) -> np.ndarray:
+        """Velocity terms c of the link equations (left side): M ddg + c = Q."""
+        return self.terms(q, dth, dq)[1]
+
+    def kinetic_energy(self, q, dth, dq):
+        """The link's kinetic energy (hub, beam, payload) in J."""
+        v = np.concatenate([[dth], dq])
+        return 0.5 * (v @ self.mass(q) @ v)
+
+    def accelerations(self, q, dth, dq, f_hub):
+        """(ddtheta_J, ddq) under the hub torque ``f_hub`` (gear spring + external)."""
+        M, c = self.terms(q, dth, dq)
+        f = -c
+        f[0] += f_hub
+        f[1:] -= self.omega2 * q + self.modal_c * dq
+        acc = np.linalg.solve(M, f)
+        return acc[0], acc[1:]
+
+    def spin_matrix(self) -> np.ndarray:
+        r"""The coefficient C of :math:`M_{11}(q) = I_0 + q^TCq + O(q^4)` from the
+        quadrature: with :math:`\cos a = 1 - a^2/2 + \ldots`, :math:`\sin a = a + \ldots`,
+        :math:`C = \Phi'^T\mathcal W\Phi' - \Phi'^T\mathrm{diag}(\mathcal W 1)\Phi'`
+        (:math:`\Phi'` the slopes at the nodes).  It equals :attr:`C` = M_u - G, the
+        geometric stiffness of Southwell, which the tests check: the linearisation about
+        a steady spin is that of the stiffened models."""
+        Q = self.quadrature
+        D = Q.slopes
+        C = D.T @ Q.W @ D - (D.T * (Q.W @ np.ones(Q.size))) @ D
+        return 0.5 * (C + C.T)
+
+    # --- kinematics: the exact ones of the tangent-angle field -------------------------
+    def _alpha(self, q):
+        return np.asarray(q) @ self.quadrature.slopes.T
+
+    def tip_transverse(self, q):
+        """int_0^L sin(alpha) ds (m), written phi(L).q + int (sin alpha - alpha) so that
+        its linear part is exactly the modes' phi(L).q."""
+        al = self._alpha(q)
+        return np.asarray(q) @ self.modes.tip + (np.sin(al) - al) @ self.quadrature.w
+
+    def tip_axial(self, q):
+        """int_0^L cos(alpha) ds = L + int (cos alpha - 1) (m)."""
+        return self.params.length + (np.cos(self._alpha(q)) - 1.0) @ self.quadrature.w
+
+    def tip_slope(self, q):
+        """alpha(L) = phi'(L).q (rad), exactly."""
+        return np.asarray(q) @ self.modes.tip_slope
+
+    def beam_points(self, q, xs):
+        """(axial, transverse) hub-frame coordinates of the beam at arc lengths xs (m),
+        each (..., len(xs)): the integrals of (cos alpha, sin alpha) over [0, x_s], by the
+        link's node rule scaled to [0, x_s] (at x_s = L, the very nodes of the tip)."""
+        q = np.asarray(q)
+        xs = np.atleast_1d(np.asarray(xs, dtype=float))
+        Q = self.quadrature
+        r = xs[:, None] / self.params.length               # (P, 1)
+        nodes, w = r * Q.s, r * Q.w                        # (P, nq)
+        al = np.einsum("...i,ipj->...pj", q, self.modes.shape(nodes, 1))
+        ax = xs + np.einsum("...pj,pj->...p", np.cos(al) - 1.0, w)
+        u = q @ self.modes.shape(xs) + np.einsum("...pj,pj->...p", np.sin(al) - al, w)
+        return ax, u
+
+    def tip_normal_acceleration(self, q, dth, dq, ddth, ddq):
+        r"""Inertial acceleration of the tip along the beam's normal there (m/s^2): with
+        :math:`\dot\omega = \ddot\theta_J + \phi'^T\ddot q` and
+        :math:`d = \alpha - \alpha(L)`,
+
+        .. math::
+
+            a_n = \int_0^L [\dot\omega\cos d - \omega^2\sin d]\,ds
+                = L\ddot\theta_J + \phi(L)^T\ddot q
+                  + \int_0^L [\dot\omega(\cos d - 1) - \omega^2\sin d]\,ds
+
+        (the inertial acceleration :math:`e^{i\theta}\int(i\dot\omega - \omega^2)
+        e^{i\alpha}` of the tip projected on its normal :math:`ie^{i(\theta + \alpha_L)}`),
+        its linear part exact.  One state; complex input allowed."""
+        Q = self.quadrature
+        d = Q.slopes @ q - self.tip_slope(q)
+        om = dth + Q.slopes @ dq
+        dom = ddth + Q.slopes @ ddq
+        lin = self.params.length * ddth + self.modes.tip @ ddq
+        return lin + (dom * (np.cos(d) - 1.0) - om * om * np.sin(d)) @ Q.w
+
+
 def make_link(nonlinearity: str, modes: ModeSet, params: ArmParameters) -> Link:
     """The link model of a ``[model] nonlinearity`` option."""
     if nonlinearity not in NONLINEARITIES:
@@ -319,9 +563,14 @@ def make_link(nonlinearity: str, modes: ModeSet, params: ArmParameters) -> Link:
                           f"choose one of {', '.join(NONLINEARITIES)}")
     if nonlinearity == "paper":
         C = modes.displacement_gram.copy()
-    elif nonlinearity in ("stiffened", "stiffened_second_order"):
+    elif nonlinearity in ("elastica", "stiffened", "stiffened_second_order"):
+        # the exact kinematics linearised about a steady spin: Southwell's geometric
+        # stiffness, for the elastica too (ElasticaLink.spin_matrix)
         C = modes.displacement_gram - modes.geometric_stiffness
     else:
         C = np.zeros((modes.n, modes.n))
-    cls = ForeshortenedLink if nonlinearity == "stiffened" else QuadraticLink
-    return cls(modes, params, C)
+    if nonlinearity == "elastica":
+        return ElasticaLink(modes, params, C)
+    if nonlinearity == "stiffened":
+        return ForeshortenedLink(modes, params, C)
+    return QuadraticLink(modes, params, C, draws_in=nonlinearity == "stiffened_second_order")

@@ -43,8 +43,9 @@ class ArmModel:
         Physical parameters (default Table I, density corrected).
     n_modes : int
         Number of assumed clamped-mass modes (1 to 40).
-    nonlinearity : {"stiffened", "stiffened_second_order", "paper", "linear"}
-        Which kinetic- and elastic-energy model to use (:mod:`flexarm.arm.link`).
+    nonlinearity : {"elastica", "stiffened", "stiffened_second_order", "paper", "linear"}
+        Which kinetic- and elastic-energy model to use (:mod:`flexarm.arm.link`); the
+        default ``"elastica"`` is geometrically exact (``docs/elastica.md``).
 
     Notes
     -----
@@ -53,11 +54,12 @@ class ArmModel:
     torque on the joint ``tau_J`` (N m).
 
     ``C`` is the coefficient of ``1/2 q^T C q dtheta_J^2`` in the kinetic energy of the
-    quadratic models; for ``"stiffened"`` it is that of its second-order expansion
-    (M_u - G), which fixes the linearisation about a steady spin.
+    quadratic models; for ``"stiffened"`` and ``"elastica"`` it is that of their
+    second-order expansion (M_u - G), which fixes the linearisation about a steady spin.
 
     The bending energy is :meth:`bending_energy`: ``1/2 q^T Omega^2 q`` for the three
-    quadratic models, plus the quartic curvature term ``1/2 int EI u''^2 u'^2`` for
+    quadratic models and, exactly, for ``"elastica"`` (its curvature is alpha' =
+    phi''.q), plus the quartic curvature term ``1/2 int EI u''^2 u'^2`` for
     ``"stiffened"`` (:attr:`bending`).  :meth:`stiffness_matrix` is its constant
     (linear) part and :meth:`potential_forces` the whole gradient of V.
     """
@@ -229,8 +231,17 @@ class ArmModel:
 
     # --- outputs (flexarm.arm.outputs) ----------------------------------------------
     def tip_deflection(self, x) -> np.ndarray:
-        """u(L, t) in m, for a state or an array of states (last axis = state)."""
+        """u(L, t) in m, the tip's transverse coordinate in the hub frame, for a state or
+        an array of states (last axis = state)."""
         return outputs.tip_deflection(self, x)
+
+    def tip_axial(self, x) -> np.ndarray:
+        """The tip's axial coordinate in the hub frame, m."""
+        return outputs.tip_axial(self, x)
+
+    def tip_slope(self, x) -> np.ndarray:
+        """Angle of the beam's tangent at the tip relative to the hub, rad."""
+        return outputs.tip_slope(self, x)
 
     def root_strain(self, x) -> np.ndarray:
         """Bending strain at the beam surface at the root, (h/2) u''(0): what gauges read."""
@@ -249,12 +260,13 @@ class ArmModel:
         return outputs.tip_acceleration(self, x, tau_M, tau_J)
 
     def deflection(self, x, xs) -> np.ndarray:
-        """Beam deflection u(x_s) at stations xs (m) for a state or an array of states."""
+        """The beam's transverse coordinate at stations xs (m) for a state or an array of
+        states (:func:`outputs.deflection`)."""
         return outputs.deflection(self, x, xs)
 
     def beam_position(self, x, xs) -> np.ndarray:
         """Plane coordinates (X, Y) of the beam at stations xs (m), shape (..., len(xs), 2),
-        foreshortened like :meth:`tip_position` (:func:`outputs.beam_position`)."""
+        by the link's kinematics like :meth:`tip_position` (:func:`outputs.beam_position`)."""
         return outputs.beam_position(self, x, xs)
 
     # --- linear analysis (flexarm.arm.linear) ---------------------------------------

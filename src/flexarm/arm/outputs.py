@@ -6,21 +6,25 @@ last axis = state); :class:`ArmModel` exposes each as a method of the same name.
 work on complex input, so :func:`flexarm.arm.linear.statespace` differentiates them by
 complex step.
 
-The tip's place in the hub frame is :math:`p = (a, b)`, :math:`b = u(L) = \phi(L)^Tq`;
-:math:`a = L` for ``"paper"`` and ``"linear"``, and :math:`a = L - \tfrac12 q^TD(L)q`
-(the foreshortening of the inextensible beam) for both stiffened models.  The beam's
-tangent at the tip points along :math:`(a', b') = (1 - \tfrac12 u'^2, u')` for the
-stiffened models and :math:`(1, u')` for the others, :math:`u' = \phi'(L)^Tq`.
+The beam's place in the hub frame is each link model's own kinematics
+(:class:`flexarm.arm.link.Link`: ``tip_transverse``, ``tip_axial``, ``tip_slope``,
+``beam_points``, ``tip_normal_acceleration``), so a new link model brings its outputs with
+it.  For the displacement-field models the tip is at :math:`p = (a, b)`,
+:math:`b = u(L) = \phi(L)^Tq`, :math:`a = L` for ``"paper"`` and ``"linear"`` and
+:math:`a = L - \tfrac12 q^TD(L)q` (the foreshortening of the inextensible beam) for both
+stiffened models; for ``"elastica"``, :math:`p = \int_0^L(\cos\alpha, \sin\alpha)`,
+exactly.  The surface strain :math:`(h/2)\kappa` is linear in q for every model: the
+curvature is :math:`\phi''^Tq`, exactly for ``"elastica"`` (:math:`\kappa = \alpha'`)
+and to the small-slope order of the others' bending energy.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .quadrature import slope_integral
-
-__all__ = ["OUTPUTS", "tip_deflection", "root_strain", "surface_strain", "tip_position",
-           "tip_acceleration", "deflection", "beam_position", "output_function"]
+__all__ = ["OUTPUTS", "tip_deflection", "tip_axial", "tip_slope", "root_strain",
+           "surface_strain", "tip_position", "tip_acceleration", "deflection",
+           "beam_position", "output_function"]
 
 #: the outputs a rig has sensors for (plus the tip deflection), in the order of
 #: :func:`output_function`'s default
@@ -31,13 +35,21 @@ def _q(model, x):
     return np.asarray(x)[..., 2:2 + model.n_modes]
 
 
-def _draws_in(model) -> bool:
-    return model.nonlinearity in ("stiffened", "stiffened_second_order")
-
-
 def tip_deflection(model, x) -> np.ndarray:
-    """u(L, t) in m, the tip's transverse deflection in the hub frame."""
-    return _q(model, x) @ model.modes.tip
+    """u(L, t) in m, the tip's transverse deflection in the hub frame (``"elastica"``:
+    int_0^L sin alpha ds)."""
+    return model.link.tip_transverse(_q(model, x))
+
+
+def tip_axial(model, x) -> np.ndarray:
+    """The tip's axial coordinate in the hub frame, m (L when the model does not draw the
+    beam in)."""
+    return model.link.tip_axial(_q(model, x))
+
+
+def tip_slope(model, x) -> np.ndarray:
+    """Angle of the beam's tangent at the tip relative to the hub, rad."""
+    return model.link.tip_slope(_q(model, x))
 
 
 def root_strain(model, x) -> np.ndarray:
@@ -58,17 +70,13 @@ def surface_strain(model, x, position: float = 0.0) -> np.ndarray:
 
 
 def tip_position(model, x) -> np.ndarray:
-    """Tip coordinates (X, Y) in the plane, m, shape (..., 2).
-
-    Both stiffened models draw the tip in by the foreshortening q^T D(L) q / 2.
-    """
+    """Tip coordinates (X, Y) in the plane, m, shape (..., 2): the hub-frame
+    (:func:`tip_axial`, :func:`tip_deflection`) turned by theta_J."""
     x = np.asarray(x)
     q = _q(model, x)
     th = x[..., 1]
-    u = q @ model.modes.tip
-    ax = np.full_like(u, model.params.length)
-    if _draws_in(model):
-        ax = ax - 0.5 * np.einsum("...i,ij,...j->...", q, model.modes.slope_gram, q)
+    u = model.link.tip_transverse(q)
+    ax = model.link.tip_axial(q)
     return np.stack([ax * np.cos(th) - u * np.sin(th), ax * np.sin(th) + u * np.cos(th)],
                     axis=-1)
 
@@ -77,60 +85,37 @@ def tip_acceleration(model, x, tau_M=0.0, tau_J=0.0):
     r"""Inertial acceleration of the tip normal to the beam there, m/s^2: what a tip
     accelerometer reads (planar motion, no gravity).
 
-    In the hub frame, turning at :math:`\dot\theta`, the tip's inertial acceleration is
-    :math:`\ddot p + 2\dot\theta\,J\dot p + \ddot\theta\,Jp - \dot\theta^2 p`
-    (:math:`J` the rotation by +90 deg): the elastic, Coriolis, rigid tangential and
-    centripetal parts.  Its component along the unit normal :math:`(-b', a')/|(a', b')|`
-    of the tip's tangent (module docstring) is returned; at rest it is
-    :math:`L\ddot\theta_J + \ddot u(L)`.  The accelerations come from the model itself at
-    the held torques ``tau_M`` (motor, N m) and ``tau_J`` (on the joint, N m).  One state
-    at a time (the dynamics are evaluated once per call).
+    The rigid tangential, Coriolis, centripetal and elastic parts, from the link's own
+    kinematics (``Link.tip_normal_acceleration``); at rest it is
+    :math:`L\ddot\theta_J + \ddot u(L)`.  The accelerations come from the model itself
+    at the held torques ``tau_M`` (motor, N m) and ``tau_J`` (on the joint, N m).  One
+    state at a time (the dynamics are evaluated once per call).
     """
     x = np.asarray(x)
-    n = model.n_modes
-    nd = n + 2
+    nd = model.n_modes + 2
     acc = model.accelerations(x, tau_M, tau_J)
-    q, dq, ddq = x[2:nd], x[nd + 2:], acc[2:]
-    dth, ddth = x[nd + 1], acc[1]
-    tip, slope = model.modes.tip, model.modes.tip_slope
-    b, db, ddb = q @ tip, dq @ tip, ddq @ tip
-    s = q @ slope                                   # u'(L)
-    if _draws_in(model):
-        D = model.modes.slope_gram
-        a = model.params.length - 0.5 * (q @ D @ q)
-        da = -(q @ D @ dq)
-        dda = -(dq @ D @ dq + q @ D @ ddq)
-        ta = 1.0 - 0.5 * s * s
-    else:
-        a = model.params.length
-        da = dda = 0.0 * b
-        ta = 1.0 + 0.0 * s
-    ax = dda - 2.0 * dth * db - ddth * b - dth * dth * a
-    ay = ddb + 2.0 * dth * da + ddth * a - dth * dth * b
-    return (-s * ax + ta * ay) / np.sqrt(ta * ta + s * s)
+    return model.link.tip_normal_acceleration(x[2:nd], x[nd + 1], x[nd + 2:], acc[1],
+                                              acc[2:])
 
 
 def deflection(model, x, xs) -> np.ndarray:
-    """Beam deflection u(x_s) at stations xs (m) for state x, shape (...,) + xs.shape."""
-    return _q(model, x) @ model.modes.shape(xs)
+    """The beam's transverse coordinate in the hub frame at stations xs (m) for state x,
+    shape (...,) + (len(xs),): u(x_s) = phi(x_s).q, or for ``"elastica"`` the integral of
+    sin(alpha) to the arc length x_s."""
+    return model.link.beam_points(_q(model, x), xs)[1]
 
 
 def beam_position(model, x, xs) -> np.ndarray:
     """Plane coordinates (X, Y) of the beam at stations xs (m), shape (..., len(xs), 2).
 
-    A beam point at x_s lies at (x_s + s(x_s), u(x_s)) in the hub frame, turned by
-    theta_J.  For both stiffened models s(x_s) = -q^T D(x_s) q / 2 is the foreshortening
-    (``D`` of :func:`flexarm.arm.quadrature.slope_integral`), so the station x_s = L is
-    :func:`tip_position` (to rounding); the other models keep s = 0, as their tip does.
+    The hub-frame point of the link's kinematics (``Link.beam_points``) turned by
+    theta_J: (x_s - q^T D(x_s) q / 2, u(x_s)) for both stiffened models (``D`` of
+    :func:`flexarm.arm.quadrature.slope_integral`), (x_s, u(x_s)) for ``"paper"`` and
+    ``"linear"``, the integrals of (cos alpha, sin alpha) for ``"elastica"``.  The station
+    x_s = L is :func:`tip_position` (to rounding).
     """
     x = np.asarray(x, dtype=float)
-    xs = np.atleast_1d(np.asarray(xs, dtype=float))
-    q = _q(model, x)
-    u = deflection(model, x, xs)
-    ax = np.broadcast_to(xs, u.shape)
-    if model.nonlinearity in ("stiffened", "stiffened_second_order"):
-        D = slope_integral(model.modes, xs)
-        ax = ax - 0.5 * np.einsum("...i,pij,...j->...p", q, D, q)
+    ax, u = model.link.beam_points(_q(model, x), xs)
     th = x[..., 1, None]
     c, s = np.cos(th), np.sin(th)
     return np.stack([ax * c - u * s, ax * s + u * c], axis=-1)

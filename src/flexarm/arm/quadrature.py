@@ -1,9 +1,15 @@
-"""Quadrature of the ``"stiffened"`` link: its mass points and its bending points.
+r"""Quadrature of the nonlinear links: the ``"stiffened"`` and the ``"elastica"`` models.
 
 The foreshortening kinetic energy and the quartic bending energy of the ``"stiffened"``
 model are integrals over the beam of products of mode-shape functions.  This module turns
 them into weighted point sums (Gauss-Legendre points of the beam plus the tip), and
 compresses those sums into the fewest equivalent points that the compiled kernel needs.
+
+The ``"elastica"`` model's kinetic energy is a double integral over the beam of the
+cosine of the difference of two tangent angles (``docs/elastica.md``).  Its quadrature,
+:func:`elastica_quadrature`, is a Gauss-Legendre rule with the Legendre spectral
+integration matrix (:func:`spectral_integration`) for the nested integral
+:math:`\int_0^s`.
 """
 
 from __future__ import annotations
@@ -15,7 +21,8 @@ import numpy as np
 from .modes import ModeSet, gauss_legendre
 
 __all__ = ["MassPoints", "foreshortening_points", "slope_integral", "compressed_points",
-           "BendingPoints", "bending_points", "compressed_bending"]
+           "BendingPoints", "bending_points", "compressed_bending", "spectral_integration",
+           "elastica_nodes", "ElasticaQuadrature", "elastica_quadrature"]
 
 
 @dataclass(frozen=True)
@@ -195,3 +202,91 @@ def compressed_points(pts: MassPoints, tol: float = 1e-14):
     Dv[:, ju, iu] = dt.T
     return sgn, np.ascontiguousarray(phit.T), Dv
 
+
+
+# --- the "elastica" link -----------------------------------------------------------------
+def spectral_integration(nq: int, length: float):
+    r"""Gauss-Legendre nodes and weights on [0, L] and the spectral integration matrix S.
+
+    :math:`(Sf)_i \approx \int_0^{s_i} f(s)\,ds` from the values :math:`f_j = f(s_j)`:
+    f is interpolated at the nodes in :math:`P_0..P_{nq-1}` (the Legendre coefficients
+    :math:`c_k = \tfrac{2k+1}{2}\sum_j w_j P_k(\xi_j) f_j`, exact by Gauss for that
+    degree) and the interpolant integrated, with
+    :math:`\int_{-1}^{\xi} P_k = (P_{k+1} - P_{k-1}) / (2k + 1)`.  Exact for polynomials
+    of degree < nq; for the entire integrands of the elastica (cos and sin of a sum of
+    mode slopes) it converges exponentially.  The geometrically exact oracle of the tests
+    uses the same construction.
+
+    Returns (s, w, S): nodes (nq,), weights (nq,) and S (nq, nq).
+    """
+    g, wg = np.polynomial.legendre.leggauss(nq)
+    P = np.polynomial.legendre.legvander(g, nq)          # P_0..P_nq at the nodes
+    Wint = np.empty((nq, nq))                            # int_{-1}^{xi_i} P_k
+    Wint[:, 0] = g + 1.0
+    for k in range(1, nq):
+        Wint[:, k] = (P[:, k + 1] - P[:, k - 1]) / (2 * k + 1)
+    coef = (P[:, :nq] * wg[:, None]).T * ((2 * np.arange(nq) + 1) / 2.0)[:, None]
+    half = 0.5 * length
+    return half * (g + 1.0), half * wg, half * Wint @ coef
+
+
+def elastica_nodes(n: int) -> int:
+    """Gauss nodes of the beam for the ``"elastica"`` link with n modes: 4 + 4 n.
+
+    The fewest nodes, in steps of one per quarter mode, for which the mass matrix and the
+    velocity forces agree with an 80-node rule to 1e-10 of their largest entry at 30 % of
+    L of tip deflection with random rates, for n = 1..8 (``tests/test_elastica.py``;
+    4 + 3 n misses by 3e-9 to 2e-7).  The cost is O(nq^2 n) per evaluation, so every node
+    counts.
+    """
+    return 4 + 4 * n
+
+
+@dataclass(frozen=True)
+class ElasticaQuadrature:
+    r"""The constant arrays of the discretised ``"elastica"`` link.
+
+    ``s`` (nq,) nodes on [0, L] and ``w`` (nq,) weights (:func:`spectral_integration`);
+    ``S`` (nq, nq) the spectral integration matrix; ``W`` (nq, nq) the mass kernel
+    :math:`\mathcal W = \rho A\,S^T\mathrm{diag}(w)S + m_p\,ww^T` (symmetric positive
+    definite: the masses of the nodes, whose positions are the rows of S, then the tip,
+    whose row is w); ``P`` (nq, n+1) the rows :math:`(1, \phi'(s_j))` (the rate of turn
+    of the tangent at node j is :math:`P_j\cdot\dot g`); ``dM`` (n+1, n+1) the constant
+    correction :math:`M_{lin} - P^T\mathcal W P`, with :math:`M_{lin} = [[I_0, h^T], [h,
+    I]]` the exact modal constants, so that :math:`M(0) = M_{lin}` for any nq.
+    """
+
+    s: np.ndarray
+    w: np.ndarray
+    S: np.ndarray
+    W: np.ndarray
+    P: np.ndarray
+    dM: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.s.shape[0]
+
+    @property
+    def slopes(self) -> np.ndarray:
+        """phi'(s_j), (nq, n): the tangent angle at the nodes is ``slopes @ q``."""
+        return self.P[:, 1:]
+
+
+def elastica_quadrature(modes: ModeSet, nq: int | None = None) -> ElasticaQuadrature:
+    """The quadrature of the ``"elastica"`` link for these modes (nq defaults to
+    :func:`elastica_nodes`)."""
+    p = modes.params
+    n = modes.n
+    nq = elastica_nodes(n) if nq is None else int(nq)
+    s, w, S = spectral_integration(nq, p.length)
+    W = p.rho_a * (S.T * w) @ S + p.tip_mass * np.outer(w, w)
+    W = 0.5 * (W + W.T)
+    P = np.ones((nq, n + 1))
+    P[:, 1:] = modes.shape(s, 1).T
+    M_lin = np.eye(n + 1)
+    M_lin[0, 0] = p.hub_inertia_rigid
+    M_lin[0, 1:] = M_lin[1:, 0] = modes.coupling
+    dM = M_lin - P.T @ W @ P
+    dM = 0.5 * (dM + dM.T)
+    return ElasticaQuadrature(s, w, S, W, np.ascontiguousarray(P), dM)

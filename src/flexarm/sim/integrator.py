@@ -1,24 +1,88 @@
-"""The integrator between samples: fixed-step RK4, its step set by the plant's fastest mode.
+r"""The integrators between samples: RK4, its step set by the plant's fastest mode, and
+ETD4, which integrates the stiff linear part (the gear spring) exactly.
 
-The step is derived from the fastest mode of the plant: ``n_sub = ceil(Ts * omega_max /
-omega_h)`` substeps per sample, with ``omega_h = 0.5`` by default (11 substeps per ms at
-n = 2).  At that step RK4 damps the top (gear) mode by about ``(omega h)^6 / 144 = 1e-4``
-per step.  Against DOP853 at rtol 1e-10 (``tests/test_integrator.py``) the default step is
-accurate to about 1e-6 of peak on the joint angle and tip deflection in open loop (measured
-4e-8 and 4e-7) and in the re-tuned closed loop, and to about 4e-4 with a stiff
-continuous-time fast feedback at Ts = 0.2 ms; the model's own error against a
-geometrically exact beam is about 1e-3 (``docs/fidelity.md``).  Halving omega_h cuts the
-integration error by 16.
+**RK4** (:class:`RK4`): ``n_sub = ceil(Ts * omega_max / omega_h)`` substeps per sample,
+with ``omega_max`` the fastest free-chain frequency (the gear mode, 5,234 rad/s at n = 2)
+and ``omega_h = 0.5`` by default (11 substeps per ms at n = 2).  At that step RK4 damps
+the top (gear) mode by about ``(omega h)^6 / 144 = 1e-4`` per step.  Against DOP853 at
+rtol 1e-10 (``tests/test_integrator.py``) the default step is accurate to about 1e-6 of
+peak on the joint angle and tip deflection in a smooth open loop (measured 4e-8 and
+4e-7 at n = 2) and in the re-tuned closed loop.  It is less accurate where the torque
+excites the undamped gear mode and the run is long, or where n is large: 3.7e-5 of peak
+tip deflection on the 2 s "bang-bang small" case of ``docs/fidelity.md`` (its torque
+steps ring the gear mode; the phase error of RK4 at omega h = 0.5 adds up over 22,000
+steps) and 1.4e-5 at n = 6 on the paper-amplitude case; about 4e-4 with a stiff
+continuous-time fast feedback at Ts = 0.2 ms.  Halving omega_h cuts the error by 16.
+
+**ETD4** (:class:`ETD4`): the exponential fourth-order Runge-Kutta method of Cox and
+Matthews (ETDRK4, J. Comput. Phys. 176 (2002) 430-455).  Write the plant as
+:math:`\dot x = Ax + N(x, t)`, A its linearisation at rest (gear spring, beam modes and
+damping; the same A for every option, all of which linearise to the ``"linear"`` model
+there) and N the rest, the held torque and the disturbance included.  With
+:math:`\varphi_k` the phi-functions of :math:`Ah`, one step is
+
+.. math::
+
+    a = e^{Ah/2}x + \tfrac h2\varphi_1(\tfrac{Ah}2)N(x, t), \quad
+    b = e^{Ah/2}x + \tfrac h2\varphi_1(\tfrac{Ah}2)N(a, t + \tfrac h2), \quad
+    c = e^{Ah/2}a + \tfrac h2\varphi_1(\tfrac{Ah}2)(2N(b, t + \tfrac h2) - N(x, t)),
+
+    x^+ = e^{Ah}x + h[(\varphi_1 - 3\varphi_2 + 4\varphi_3)N_x
+          + 2(\varphi_2 - 2\varphi_3)(N_a + N_b) + (4\varphi_3 - \varphi_2)N_c],
+
+four evaluations of the RHS, classical order 4, and the linear part integrated exactly:
+the step no longer depends on the gear mode.  Only the nonlinear remainder is
+approximated.  For ``"elastica"`` that remainder is mild: its bending energy is exactly
+quadratic, so every elastic force is in A, and N is only the change of the inertia with
+the shape and the velocity forces (along the paper-amplitude case the frozen
+gear-mode frequency moves by 443 rad/s at n = 2, h times that 0.15).  For ``"linear"``
+N is the torque alone and ETD4 is the exact zero-order-hold flow.
+
+Its substep rule: h <= Ts / 3 and omega_b h <= ``omega_h`` (0.5), omega_b the fastest
+clamped-beam frequency (``modes.omega.max()``), i.e. ``max(3, ceil(Ts omega_b / 0.5))``
+substeps: 3 for n = 2..4, 5 at n = 5, 7 at n = 6 (RK4: 11 to 27).  The first bound is the
+convergence at n = 2..5 (h = Ts/2 leaves 2.3e-5 of peak at n = 3); the second is the
+explicit treatment of the part of N that oscillates at the top beam mode (without it,
+n = 6 at 3 substeps has 2e-5).  Against DOP853 it is within 5e-6 of peak on the
+paper-amplitude open loops (n = 2..6) and the composite and stiff-LQR closed loops
+(n = 2..5), two orders below the model's own error against the exact beam.
+
+ETD4 is the default for ``"elastica"`` and ``"linear"`` (:func:`default_integrator`).
+For ``"stiffened"`` it is accurate at n = 2 (3 substeps, 8e-6 of peak) but not beyond:
+its quartic bending energy is a stiff force outside A (4e-4 at n = 4).  For ``"paper"``
+and ``"stiffened_second_order"`` it is refused (:data:`ETD4_UNSUITED`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import scipy.linalg
 
 from ..errors import ConfigError
+from .etd_kernel import EX_A, EX_E, EX_E2, EX_F1, EX_F2, EX_F3, EX_P
 
-__all__ = ["RK4"]
+__all__ = ["RK4", "ETD4", "INTEGRATORS", "ETD4_UNSUITED", "etd_matrices",
+           "default_integrator", "default_integrator_name", "make_integrator"]
+
+#: the ``[simulation] integrator`` options
+INTEGRATORS = ("etd4", "rk4")
+
+#: the options whose exponential integration on the rest linearisation is the default
+ETD4_DEFAULT_FOR = ("elastica", "linear")
+
+#: the options ETD4 cannot integrate, and why (the one-line error says it)
+ETD4_UNSUITED = {
+    nl: ("its hub inertia I_0 + q^T C q changes so much with the deflection that the gear "
+         "mode moves from 5,234 to about 500 rad/s, far from the rest linearisation ETD4 "
+         "integrates exactly, and the run diverges")
+    for nl in ("paper", "stiffened_second_order")}
+
+# the codes of the compiled loop's ``method`` argument (flexarm.sim.kernel.closed_loop)
+METHOD_RK4, METHOD_ETD4 = 0, 1
 
 
 @dataclass(frozen=True)
@@ -32,6 +96,9 @@ class RK4:
     omega_h: float = 0.5
     min_substeps: int = 4
 
+    name = "RK4"
+    method = METHOD_RK4
+
     def __post_init__(self):
         if not 0.0 < self.omega_h <= 2.0:
             raise ConfigError(f"simulation.omega_h = {self.omega_h} is out of range: "
@@ -40,7 +107,145 @@ class RK4:
             raise ConfigError(f"simulation.min_substeps = {self.min_substeps} is out of range: "
                               "allowed 1 to 100000")
 
+    def check(self, plant) -> None:
+        """RK4 integrates every plant."""
+
     def substeps(self, plant, sample_time: float) -> int:
         """Substeps per sample: the step keeps omega_max h <= omega_h."""
         return max(self.min_substeps,
                    math.ceil(sample_time * plant.max_frequency / self.omega_h - 1e-9))
+
+    def matrices(self, plant, hstep: float) -> np.ndarray:
+        """None needed: an empty (7, 0, 0) array in the compiled loop's ``etd`` slot."""
+        return np.zeros((7, 0, 0))
+
+
+@dataclass(frozen=True)
+class ETD4:
+    """ETDRK4 on the plant's linearisation at rest (module docstring).
+
+    ``omega_h``: the largest omega_b * h allowed, omega_b the fastest clamped-beam
+    frequency (the gear mode, integrated exactly, sets nothing); ``min_substeps``: at
+    least this many steps per sample (3: h <= Ts / 3).
+    """
+
+    omega_h: float = 0.5
+    min_substeps: int = 3
+
+    name = "ETD4"
+    method = METHOD_ETD4
+
+    def __post_init__(self):
+        if not 0.0 < self.omega_h <= 2.0:
+            raise ConfigError(f"simulation.omega_h = {self.omega_h} is out of range: "
+                              "must be > 0 and <= 2 (ETD4 bounds the fastest beam mode's "
+                              "omega h; beyond 2 its explicit remainder is inaccurate)")
+        if not 1 <= self.min_substeps <= 100000:
+            raise ConfigError(f"simulation.min_substeps = {self.min_substeps} is out of range: "
+                              "allowed 1 to 100000")
+
+    def check(self, plant) -> None:
+        """ConfigError where ETD4 cannot integrate the plant (the rigid plant, ``"paper"``,
+        ``"stiffened_second_order"``)."""
+        check_etd4(plant.model.nonlinearity, plant.rigid)
+
+    def substeps(self, plant, sample_time: float) -> int:
+        """Substeps per sample: h <= Ts / min_substeps and omega_b h <= omega_h."""
+        omega_b = float(np.max(plant.model.modes.omega))
+        return max(self.min_substeps,
+                   math.ceil(sample_time * omega_b / self.omega_h - 1e-9))
+
+    def matrices(self, plant, hstep: float) -> np.ndarray:
+        """The (7, ns, ns) array of :func:`etd_matrices` for the plant at rest (a fresh
+        copy of a cached one)."""
+        m = plant.model
+        return _rest_etd(m.params, m.n_modes, float(hstep)).copy()
+
+
+def check_etd4(nonlinearity: str, rigid: bool = False) -> None:
+    """The one-line ConfigError where ETD4 cannot integrate a plant."""
+    if rigid:
+        raise ConfigError('simulation.integrator = "etd4" is for the flexible plant: the '
+                          'rigid plant has no stiff linear part to integrate exactly; use '
+                          '"rk4"')
+    if nonlinearity in ETD4_UNSUITED:
+        raise ConfigError(f'simulation.integrator = "etd4" cannot integrate '
+                          f'model.nonlinearity = "{nonlinearity}": '
+                          f'{ETD4_UNSUITED[nonlinearity]}; use "rk4"')
+
+
+def rest_matrix(model) -> np.ndarray:
+    """A = d(dx/dt)/dx at rest, [[0, I], [-M0^-1 K, -M0^-1 D]] with M0 the mass matrix
+    at q = 0, K the stiffness and D the damping matrix: the linearisation of every option
+    about rest (their nonlinear terms are of second order or higher in (q, dq)), the top
+    rows exactly [0 I], so that the remainder N = f - A x has a zero top half."""
+    nd = model.n_modes + 2
+    M0 = model.mass_matrix(model.rest_state())
+    A = np.zeros((2 * nd, 2 * nd))
+    A[:nd, nd:] = np.eye(nd)
+    A[nd:, :nd] = -np.linalg.solve(M0, model.stiffness_matrix())
+    A[nd:, nd:] = -np.linalg.solve(M0, model.damping_matrix())
+    return A
+
+
+@lru_cache(maxsize=64)
+def _rest_etd(params, n_modes: int, hstep: float) -> np.ndarray:
+    """etd_matrices at rest, cached: the rest linearisation is the same for every option
+    (that of ``"linear"``, taken here), and the two matrix exponentials cost 0.1 ms alone
+    but 20 ms and more on a loaded machine when BLAS threads contend, which a short
+    simulation would feel."""
+    from ..arm import ArmModel
+
+    return etd_matrices(rest_matrix(ArmModel(params, n_modes, "linear")), hstep)
+
+
+def etd_matrices(A: np.ndarray, hstep: float) -> np.ndarray:
+    r"""(7, ns, ns): A, :math:`e^{Ah}`, :math:`e^{Ah/2}`, :math:`\tfrac h2\varphi_1(Ah/2)`,
+    and the ETDRK4 weights :math:`h(\varphi_1 - 3\varphi_2 + 4\varphi_3)`,
+    :math:`h(\varphi_2 - 2\varphi_3)`, :math:`h(4\varphi_3 - \varphi_2)` at Ah.
+
+    The phi-functions come from one exponential of the augmented block matrix
+    [[hA, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]], whose first block row is
+    :math:`(e^{hA}, \varphi_1, \varphi_2, \varphi_3)` (Higham, *Functions of Matrices*,
+    10.7.4): no inverse of A, which is singular (the rigid-body mode), and none of the
+    cancellation of the closed forms.
+    """
+    ns = A.shape[0]
+
+    def phis(h):
+        Z = np.zeros((4 * ns, 4 * ns))
+        Z[:ns, :ns] = h * A
+        for k in range(3):
+            Z[k * ns:(k + 1) * ns, (k + 1) * ns:(k + 2) * ns] = np.eye(ns)
+        F = scipy.linalg.expm(Z)
+        return [F[:ns, k * ns:(k + 1) * ns] for k in range(4)]
+
+    E, p1, p2, p3 = phis(hstep)
+    E2, q1, _, _ = phis(0.5 * hstep)
+    out = np.empty((7, ns, ns))
+    out[EX_A] = A
+    out[EX_E] = E
+    out[EX_E2] = E2
+    out[EX_P] = 0.5 * hstep * q1
+    out[EX_F1] = hstep * (p1 - 3.0 * p2 + 4.0 * p3)
+    out[EX_F2] = hstep * (p2 - 2.0 * p3)
+    out[EX_F3] = hstep * (4.0 * p3 - p2)
+    return np.ascontiguousarray(out)
+
+
+def default_integrator_name(nonlinearity: str, rigid: bool = False) -> str:
+    """``"etd4"`` for the flexible ``"elastica"`` and ``"linear"`` plants, else ``"rk4"``."""
+    return "etd4" if not rigid and nonlinearity in ETD4_DEFAULT_FOR else "rk4"
+
+
+def make_integrator(name: str, omega_h: float = 0.5):
+    """The integrator of a ``[simulation] integrator`` option."""
+    if name not in INTEGRATORS:
+        raise ConfigError(f"simulation.integrator = {name!r} is not allowed; choose one of "
+                          f"{', '.join(INTEGRATORS)}")
+    return ETD4(omega_h) if name == "etd4" else RK4(omega_h)
+
+
+def default_integrator(plant):
+    """The default integrator of a plant (:func:`default_integrator_name`)."""
+    return make_integrator(default_integrator_name(plant.model.nonlinearity, plant.rigid))

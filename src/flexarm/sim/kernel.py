@@ -8,15 +8,19 @@ from numba import njit
 from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
 from ..arm.kernel import (
     CH_ACCELEROMETER,
-    SP_EXACT,
+    KIND_ELASTICA,
+    KIND_STIFFENED,
+    SP_KIND,
     SP_RIGID,
     rhs,
+    rk4_elastica,
     rk4_quadratic,
     rk4_rigid,
     rk4_stiffened,
     tip_normal_acceleration,
 )
 from ..control.kernel import block_step, reference_value
+from .etd_kernel import etd4_elastica, etd4_quadratic, etd4_stiffened
 
 STATUS_OK, STATUS_DIVERGED = 0, -1
 
@@ -47,7 +51,7 @@ def _finite_and_bounded(x, bounds, N):
 
 @njit(cache=True, inline="always")
 def _measure_rig(t, x, tau_held, k, noise, codes, steps, lin, ta, z, dx, sp, h, w2, mc, C, pm,
-                 pphi, pD, pb, pS, wk, nm, dp, entry):
+                 pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry):
     """z = the rig's channels at t: linear rows (encoders, gauges) or the accelerometer
     (from dx/dt under the torque held over the sample before), plus noise[k], quantised."""
     ns = x.shape[0]
@@ -56,7 +60,8 @@ def _measure_rig(t, x, tau_held, k, noise, codes, steps, lin, ta, z, dx, sp, h, 
         if codes[i] == CH_ACCELEROMETER:
             need_dx = True
     if need_dx:
-        rhs(t, x, tau_held, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, dp, entry, dx)
+        rhs(t, x, tau_held, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm,
+            dp, entry, dx)
     for i in range(codes.shape[0]):
         if codes[i] == CH_ACCELEROMETER:
             v = tip_normal_acceleration(x, dx, ta)
@@ -73,11 +78,14 @@ def _measure_rig(t, x, tau_held, k, noise, codes, steps, lin, ta, z, dx, sp, h, 
 
 @njit(cache=True)
 def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                pS, wk, nm, dp, entry, cp, cs, kf, aq, ctab, grid, rules, centres, half_width,
-                rp, rtab, noise, quant, codes, steps, lin, ta, Ac, Bc, Bw, Cc, Dc, xc, tff,
-                zref, xref, taumax, delay, bounds, out_t, out_x, out_tau, out_ref, out_z,
-                x_last):
-    """Run ``n_samples`` controller periods; record every ``rec_sub`` RK4 substeps.
+                pS, em, et, er, ex, ez, wk, nm, dp, entry, method, etd, cp, cs, kf, aq, ctab,
+                grid, rules, centres, half_width, rp, rtab, noise, quant, codes, steps, lin,
+                ta, Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, delay, bounds, out_t,
+                out_x, out_tau, out_ref, out_z, x_last):
+    """Run ``n_samples`` controller periods; record every ``rec_sub`` substeps.
+
+    The plant is integrated between samples by RK4 (``method`` 0) or ETDRK4 (1, with the
+    matrices ``etd`` of :func:`flexarm.sim.integrator.etd_matrices` for the substep).
 
     Per sample: measure (the ideal full state when ``codes`` is empty, else the rig's
     channels), control (:func:`flexarm.control.kernel.block_step`), hold the torque (one
@@ -94,13 +102,15 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
     dx = np.empty(ns)
     bwork = np.empty(nz + Cc.shape[0] + xc.shape[0] + ns)
     work = np.empty((5, ns))
+    nw = np.empty((4, ns // 2))
     ref = np.zeros(3)
     hstep = Ts / n_sub
     nrec = 0
     t = t0
     sub_count = 0
     rigid = sp[SP_RIGID] != 0.0
-    exact = sp[SP_EXACT] != 0.0
+    kind = sp[SP_KIND]
+    exponential = method == 1
     held = 0.0       # the torque on the plant over the sample before
     pending = 0.0    # with a delay: computed last sample, applied this one
     for k in range(n_samples):
@@ -108,7 +118,7 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
         reference_value(t, rp, rtab, ref)
         if rig:
             _measure_rig(t, x, held, k, noise, codes, steps, lin, ta, z, dx, sp, h, w2, mc,
-                         C, pm, pphi, pD, pb, pS, wk, nm, dp, entry)
+                         C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry)
             for i in range(ns):
                 y[i] = np.nan   # a law must not read the state behind the rig's sensors
         else:
@@ -150,13 +160,28 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             ts = t + done * hstep
             if rigid:
                 rk4_rigid(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                          wk, nm, dp, entry, work)
-            elif exact:
+                          em, et, er, ex, ez, wk, nm, dp, entry, work)
+            elif exponential:
+                if kind == KIND_ELASTICA:
+                    etd4_elastica(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD,
+                                  pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw)
+                elif kind == KIND_STIFFENED:
+                    etd4_stiffened(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD,
+                                   pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work,
+                                   nw)
+                else:
+                    etd4_quadratic(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD,
+                                   pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work,
+                                   nw)
+            elif kind == KIND_ELASTICA:
+                rk4_elastica(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb,
+                             pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
+            elif kind == KIND_STIFFENED:
                 rk4_stiffened(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                              pS, wk, nm, dp, entry, work)
+                              pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
             else:
                 rk4_quadratic(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                              pS, wk, nm, dp, entry, work)
+                              pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
             done += steps_
             sub_count += steps_
         if not _finite_and_bounded(x, bounds, sp[2]):

@@ -1,7 +1,8 @@
 """Sampled-data closed-loop simulation: plant, controller, integrator and recorder.
 
 The controller runs every ``sample_time`` on the measured state and its torque is held
-(zero-order hold) while the plant is integrated between samples (:class:`RK4`).  Built-in
+(zero-order hold) while the plant is integrated between samples (:class:`ETD4` or
+:class:`RK4`, :func:`flexarm.sim.integrator.default_integrator`).  Built-in
 controllers run in the compiled loop (:mod:`flexarm.sim.kernel`), any other controller
 object in a Python loop with the same compiled integrator.
 """
@@ -18,8 +19,9 @@ from ..arm.sensors import Sensor, SensorSet
 from ..control import kernel as ck
 from ..control.laws import Controller, _Compiled
 from ..errors import ConfigError, SimulationDiverged
+from . import etd_kernel as ek
 from .disturbance import Disturbance
-from .integrator import RK4
+from .integrator import ETD4, RK4, default_integrator
 from .kernel import STATUS_OK, closed_loop
 from .plant import _Plant
 from .recorder import Recorder
@@ -39,7 +41,8 @@ def _check_duration(duration, sample_time):
 
 
 def simulate(plant: _Plant, controller: Controller, duration: float,
-             disturbance: Disturbance | None = None, x0=None, integrator: RK4 | None = None,
+             disturbance: Disturbance | None = None, x0=None,
+             integrator: RK4 | ETD4 | None = None,
              recorder: Recorder | None = None, sensor: Sensor | SensorSet | None = None,
              raise_on_divergence: bool = False,
              force_python: bool = False) -> SimulationResult:
@@ -58,7 +61,9 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     x0 : array, optional
         Initial state (default: rest at theta = 0).
     integrator, recorder : optional
-        Defaults ``RK4()``, ``Recorder(1000)``.
+        Defaults: ``ETD4()`` for the flexible ``"elastica"`` and ``"linear"`` plants,
+        ``RK4()`` otherwise (:func:`flexarm.sim.integrator.default_integrator`);
+        ``Recorder(1000)``.
     sensor : Sensor or SensorSet, optional
         What the controller measures: the ideal full state (``Sensor``, the default for
         the built-in laws, which read the state) or the rig's channels (``SensorSet``).
@@ -72,7 +77,8 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         Run built-in controllers in the Python loop (for testing the compiled one).
     """
     disturbance = Disturbance() if disturbance is None else disturbance
-    integrator = RK4() if integrator is None else integrator
+    integrator = default_integrator(plant) if integrator is None else integrator
+    integrator.check(plant)
     recorder = Recorder() if recorder is None else recorder
     model = plant.model
     sensor = _measurement(controller, sensor, model)
@@ -97,6 +103,7 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     out_ref = np.empty((n_rec, 3))
     out_z = np.empty((n_samples, nz))
     arrays = plant.arrays()
+    etd = integrator.matrices(plant, Ts / n_sub)
     dp = disturbance.kernel()
     entry = disturbance.entry_code
     noise = sensor.noise_array(n_samples, ns)
@@ -120,17 +127,18 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     if isinstance(controller, _Compiled) and not force_python:
         cp, cs, kf, aq, ctab, grid = controller.kernel()
         status, nrec, k_bad = closed_loop(
-            x, 0.0, Ts, n_samples, n_sub, rec_sub, *arrays, dp, entry, cp, cs, kf, aq, ctab,
-            grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, rp, rtab, noise, quant,
-            *channels, *controller.blocks(), sensor.delay, bounds, out_t, out_x, out_tau,
-            out_ref, out_z, x_last)
+            x, 0.0, Ts, n_samples, n_sub, rec_sub, *arrays, dp, entry, integrator.method, etd,
+            cp, cs, kf, aq, ctab, grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, rp, rtab,
+            noise, quant, *channels, *controller.blocks(), sensor.delay, bounds, out_t, out_x,
+            out_tau, out_ref, out_z, x_last)
     else:
         status, nrec, k_bad = _python_loop(
             controller, plant, sensor, x, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry,
-            rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z, x_last)
+            rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z, x_last,
+            integrator.method, etd)
     if status == STATUS_OK:
         message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
-                   f"{n_sub} RK4 substeps each")
+                   f"{n_sub} {integrator.name} substeps each")
     else:
         tb = (k_bad + 1) * Ts
         last = x_last
@@ -187,10 +195,11 @@ def divergence_bounds(model: ArmModel) -> np.ndarray:
 
 def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp,
                  entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
-                 x_last):
+                 x_last, method=0, etd=None):
     """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
     x = x0.copy()
     work = np.empty((5, x.size))
+    nw = np.empty((4, x.size // 2))
     hstep = Ts / n_sub
     nrec = 0
     sub_count = 0
@@ -227,7 +236,11 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                 out_ref[nrec] = buf
                 nrec += 1
             steps = min(rec_sub - sub_count % rec_sub, n_sub - done)
-            pk.rk4_steps(t + done * hstep, x, tau, hstep, steps, *arrays, dp, entry, work)
+            if method == ETD4.method:
+                ek.etd4_steps(t + done * hstep, x, tau, hstep, steps, *arrays, dp, entry, etd,
+                              work, nw)
+            else:
+                pk.rk4_steps(t + done * hstep, x, tau, hstep, steps, *arrays, dp, entry, work)
             done += steps
             sub_count += steps
         if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bounds[:-1])
