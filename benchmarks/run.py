@@ -197,7 +197,7 @@ def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
                 x = model.rest_state()
                 x[model.layout.dtheta_J] = 1.0
                 x[2] = 1e-3
-                work = np.empty((5, x.size))
+                work = np.empty((pk.WORK_ROWS, x.size))
                 pk.rk4_steps(0.0, x.copy(), 0.1, 1e-6, 10, *arrays, d.kernel(), d.entry_code,
                              work)
                 steps = max(200, int(2e4 / (1 + n * n * (nl == "stiffened"))))

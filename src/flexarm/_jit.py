@@ -12,8 +12,7 @@ import hashlib
 import os
 from pathlib import Path
 
-KERNEL_SOURCES = ("arm/kernel.py", "control/kernel.py", "sim/etd_kernel.py", "sim/kernel.py",
-                  "_jit.py")
+KERNEL_SOURCES = ("arm/kernel.py", "control/kernel.py", "sim/kernel.py", "_jit.py")
 
 
 def kernel_source_hash() -> str:

@@ -1,4 +1,5 @@
-"""Compiled right-hand sides of the plants and the fixed-step integrator between samples.
+"""Compiled right-hand sides of the plants and the fixed-step integrators between samples
+(RK4 and ETDRK4, one stepper per plant kind: ``steps_*``).
 
 These mirror :meth:`flexarm.arm.ArmModel.accelerations` (the readable reference) and
 are tested against it.  The plant arrays are the 17-tuple
@@ -480,109 +481,236 @@ def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
                       wk, nm, dp, entry, out)
 
 
-# One compiled RK4 per plant kind, each with its own right-hand side inlined once: a
-# single loop that chose the RHS per stage ran about 1.5x slower (branches and code of the
-# other kinds in the hot loop).  The stage loop is written out in each (small helpers for
-# it cost 2x, measured).  error_model="numpy": no zero-division checks in the hot
-# loop; a non-finite state is caught by the closed loop's divergence test instead.
-@njit(cache=True, error_model="numpy")
-def rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
-                  ex, ez, wk, nm, dp, entry, work):
-    ns = 2 * mode_count(h, nm) + 4
+# The integrators between samples: RK4 and ETDRK4 (flexarm.sim.integrator).  Both have
+# four stages at t, t + h/2, t + h/2, t + h, so they share one stage loop per plant kind
+# with the right-hand side inlined once: the RHS is most of the code, so both integrators
+# compile for little more than one (a single loop that chose the RHS per stage ran about
+# 1.5x slower: branches and code of the other kinds in the hot loop).  The ETDRK4 parts
+# are compiled functions of their own, shared by every kind, not inlined: inlined, their
+# code in the loop made the stiffened RK4 1.8x slower even when not run (164 against 90 ns
+# per RHS at n = 2, measured), and it compiled once per kind.  With ``end_rhs`` a stepper
+# also evaluates dx/dt at the final (t, x) into work[0] (the rig's accelerometer reads it
+# at the next sample) by the same inlined RHS, so the closed loop needs no other compiled
+# path to the RHS (flexarm.sim.kernel.closed_loop).  error_model="numpy": no zero-division
+# checks in the hot loop; a non-finite state is caught by the closed loop's divergence
+# test instead.
+#
+# ``work`` is (6, ns): rows 0-3 the RHS at the four stages (RK4's k1..k4), row 4 the stage
+# point, row 5 ETDRK4's first stage point a.  ETDRK4 (x' = A x + N(x, t), A the
+# linearisation at rest; ``etd`` the (7, ns, ns) array of
+# flexarm.sim.integrator.etd_matrices) keeps N at the four stage points in ``nw`` (4, nd):
+# its top half is identically zero (A's top rows are [0 I], the rates), so only the bottom
+# half, nd = n + 2 values per stage, is stored and multiplied: about 3 ns^2 + 6 ns nd
+# multiply-adds per step besides the four RHS evaluations (400 at n = 2).
+METHOD_RK4, METHOD_ETD4 = 0, 1
+# indices into ``etd``: A, e^{Ah}, e^{Ah/2}, (h/2) phi_1(Ah/2) and the three weights
+EX_A, EX_E, EX_E2, EX_P, EX_F1, EX_F2, EX_F3 = range(7)
+#: rows of the steppers' ``work`` array
+WORK_ROWS = 6
+
+
+@njit(cache=True, inline="always")
+def _rk4_stage_point(st, hstep, x, work, nd):
+    """RK4's stage point into work[4]: x, x + h/2 k1, x + h/2 k2, x + h k3 (and stage 0
+    of ETDRK4, x)."""
+    ns = 2 * nd
     xt = work[4]
-    for _ in range(nsteps):
+    if st == 0:
+        for i in range(ns):
+            xt[i] = x[i]
+    else:
+        c = hstep if st == 3 else 0.5 * hstep
+        kp = work[st - 1]
+        for i in range(ns):
+            xt[i] = x[i] + c * kp[i]
+
+
+@njit(cache=True, inline="always")
+def _rk4_finish(hstep, x, work, nd):
+    """x += h/6 (k1 + 2 k2 + 2 k3 + k4)."""
+    for i in range(2 * nd):
+        x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
+
+
+@njit(cache=True, error_model="numpy")
+def etd_stage_point(st, x, etd, work, nw, nd):
+    """ETDRK4's stage point st = 1, 2, 3 into work[4]: a = E2 x + P N(x) (also kept in
+    work[5]), b = E2 x + P N(a), c = E2 a + P (2 N(b) - N(x)), with E2 = e^{Ah/2} and
+    P = (h/2) phi_1(Ah/2)."""
+    ns = 2 * nd
+    src = work[5] if st == 3 else x
+    r1 = st - 1
+    c1 = 2.0 if st == 3 else 1.0
+    c2 = -1.0 if st == 3 else 0.0
+    xt = work[4]
+    for i in range(ns):
+        a = 0.0
+        for j in range(ns):
+            a += etd[EX_E2, i, j] * src[j]
+        for j in range(nd):
+            a += etd[EX_P, i, nd + j] * (c1 * nw[r1, j] + c2 * nw[0, j])
+        xt[i] = a
+    if st == 1:
+        for i in range(ns):
+            work[5, i] = xt[i]
+
+
+@njit(cache=True, error_model="numpy")
+def etd_remainder(st, etd, work, nw, nd):
+    """nw[st] = N at stage st's point work[4]: the bottom half of f - A x, f = work[st]."""
+    ns = 2 * nd
+    for i in range(nd):
+        a = work[st, nd + i]
+        for j in range(ns):
+            a -= etd[EX_A, nd + i, j] * work[4, j]
+        nw[st, i] = a
+
+
+@njit(cache=True, error_model="numpy")
+def etd_finish(etd, x, work, nw, nd):
+    """x <- e^{Ah} x + F1 N(x) + 2 F2 (N(a) + N(b)) + F3 N(c), through work[4]."""
+    ns = 2 * nd
+    for i in range(ns):
+        a = 0.0
+        for j in range(ns):
+            a += etd[EX_E, i, j] * x[j]
+        for j in range(nd):
+            a += (etd[EX_F1, i, nd + j] * nw[0, j]
+                  + 2.0 * etd[EX_F2, i, nd + j] * (nw[1, j] + nw[2, j])
+                  + etd[EX_F3, i, nd + j] * nw[3, j])
+        work[4, i] = a
+    for i in range(ns):
+        x[i] = work[4, i]
+
+
+@njit(cache=True, error_model="numpy")
+def steps_stiffened(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm, pphi, pD,
+                    pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
+    nd = mode_count(h, nm) + 2
+    xt = work[4]
+    etd_on = method == METHOD_ETD4
+    for s in range(nsteps + (1 if end_rhs else 0)):
         for st in range(4):  # one call site: the RHS is inlined once
-            if st == 0:
-                for i in range(ns):
-                    xt[i] = x[i]
-                ts = t
+            if etd_on and st > 0:
+                etd_stage_point(st, x, etd, work, nw, nd)
             else:
-                c = hstep if st == 3 else 0.5 * hstep
-                kp = work[st - 1]
-                for i in range(ns):
-                    xt[i] = x[i] + c * kp[i]
-                ts = t + c
+                _rk4_stage_point(st, hstep, x, work, nd)
+            ts = t if st == 0 else t + (hstep if st == 3 else 0.5 * hstep)
             stiffened_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
                           ez, wk, nm, dp, entry, work[st])
-        for i in range(ns):
-            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
-        t += hstep
+            if s == nsteps:
+                break       # the end evaluation, f(t, x) into work[0]
+            if etd_on:
+                etd_remainder(st, etd, work, nw, nd)
+        if s < nsteps:
+            if etd_on:
+                etd_finish(etd, x, work, nw, nd)
+            else:
+                _rk4_finish(hstep, x, work, nd)
+            t += hstep
     return t
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_elastica(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
-                 ex, ez, wk, nm, dp, entry, work):
-    ns = 2 * mode_count(h, nm) + 4
+def steps_elastica(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm, pphi, pD,
+                   pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
+    nd = mode_count(h, nm) + 2
     xt = work[4]
-    for _ in range(nsteps):
+    etd_on = method == METHOD_ETD4
+    for s in range(nsteps + (1 if end_rhs else 0)):
         for st in range(4):  # one call site: the RHS is inlined once
-            if st == 0:
-                for i in range(ns):
-                    xt[i] = x[i]
-                ts = t
+            if etd_on and st > 0:
+                etd_stage_point(st, x, etd, work, nw, nd)
             else:
-                c = hstep if st == 3 else 0.5 * hstep
-                kp = work[st - 1]
-                for i in range(ns):
-                    xt[i] = x[i] + c * kp[i]
-                ts = t + c
+                _rk4_stage_point(st, hstep, x, work, nd)
+            ts = t if st == 0 else t + (hstep if st == 3 else 0.5 * hstep)
             elastica_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
                          ez, wk, nm, dp, entry, work[st])
-        for i in range(ns):
-            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
-        t += hstep
+            if s == nsteps:
+                break       # the end evaluation, f(t, x) into work[0]
+            if etd_on:
+                etd_remainder(st, etd, work, nw, nd)
+        if s < nsteps:
+            if etd_on:
+                etd_finish(etd, x, work, nw, nd)
+            else:
+                _rk4_finish(hstep, x, work, nd)
+            t += hstep
     return t
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
-                  ex, ez, wk, nm, dp, entry, work):
-    ns = 2 * mode_count(h, nm) + 4
+def steps_quadratic(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm, pphi, pD,
+                    pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
+    nd = mode_count(h, nm) + 2
     xt = work[4]
-    for _ in range(nsteps):
+    etd_on = method == METHOD_ETD4
+    for s in range(nsteps + (1 if end_rhs else 0)):
         for st in range(4):  # one call site: the RHS is inlined once
-            if st == 0:
-                for i in range(ns):
-                    xt[i] = x[i]
-                ts = t
+            if etd_on and st > 0:
+                etd_stage_point(st, x, etd, work, nw, nd)
             else:
-                c = hstep if st == 3 else 0.5 * hstep
-                kp = work[st - 1]
-                for i in range(ns):
-                    xt[i] = x[i] + c * kp[i]
-                ts = t + c
+                _rk4_stage_point(st, hstep, x, work, nd)
+            ts = t if st == 0 else t + (hstep if st == 3 else 0.5 * hstep)
             quadratic_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
                           ez, wk, nm, dp, entry, work[st])
-        for i in range(ns):
-            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
-        t += hstep
+            if s == nsteps:
+                break       # the end evaluation, f(t, x) into work[0]
+            if etd_on:
+                etd_remainder(st, etd, work, nw, nd)
+        if s < nsteps:
+            if etd_on:
+                etd_finish(etd, x, work, nw, nd)
+            else:
+                _rk4_finish(hstep, x, work, nd)
+            t += hstep
     return t
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
-              ex, ez, wk, nm, dp, entry, work):
-    ns = 2 * mode_count(h, nm) + 4
+def steps_rigid(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm, pphi, pD,
+                pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
+    # RK4 only, whatever ``method``: the rigid plant has no stiff linear part
+    nd = mode_count(h, nm) + 2
     xt = work[4]
-    for _ in range(nsteps):
-        for st in range(4):  # one call site: the RHS is inlined once
-            if st == 0:
-                for i in range(ns):
-                    xt[i] = x[i]
-                ts = t
-            else:
-                c = hstep if st == 3 else 0.5 * hstep
-                kp = work[st - 1]
-                for i in range(ns):
-                    xt[i] = x[i] + c * kp[i]
-                ts = t + c
-            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
-                      ez, wk, nm, dp, entry, work[st])
-        for i in range(ns):
-            x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
-        t += hstep
+    for s in range(nsteps + (1 if end_rhs else 0)):
+        for st in range(4):
+            _rk4_stage_point(st, hstep, x, work, nd)
+            ts = t if st == 0 else t + (hstep if st == 3 else 0.5 * hstep)
+            rigid_rhs(ts, xt, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                      wk, nm, dp, entry, work[st])
+            if s == nsteps:
+                break
+        if s < nsteps:
+            _rk4_finish(hstep, x, work, nd)
+            t += hstep
     return t
+
+
+@njit(cache=True)
+def steps(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
+          em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
+    """Advance x in place by ``nsteps`` steps of size ``hstep`` of RK4 (``method`` 0) or
+    ETDRK4 (1, ``etd`` built for that step), the torque held (ZOH), on whichever plant the
+    arrays describe; with ``end_rhs``, dx/dt at the final state into work[0].  ``work``
+    is (WORK_ROWS, len(x)), ``nw`` (4, len(x) / 2).  The rigid plant is always stepped by RK4 (it
+    has no stiff linear part).  Returns the final time."""
+    kind = sp[SP_KIND]
+    if sp[SP_RIGID] != 0.0:
+        return steps_rigid(t, x, tau_m, hstep, nsteps, end_rhs, METHOD_RK4, sp, h, w2, mc, C,
+                           pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
+                           work, nw)
+    if kind == KIND_ELASTICA:
+        return steps_elastica(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C,
+                              pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
+                              work, nw)
+    if kind == KIND_STIFFENED:
+        return steps_stiffened(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C,
+                               pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry,
+                               etd, work, nw)
+    return steps_quadratic(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm,
+                           pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work,
+                           nw)
 
 
 @njit(cache=True)
@@ -590,20 +718,11 @@ def rk4_steps(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS
               ex, ez, wk, nm, dp, entry, work):
     """Advance x in place by ``nsteps`` classical RK4 steps of size ``hstep``.
 
-    ``work`` is a (5, len(x)) scratch array.  The torque is held constant (ZOH).
+    ``work`` is a (WORK_ROWS, len(x)) scratch array.  The torque is held constant (ZOH).
     """
-    kind = sp[SP_KIND]
-    if sp[SP_RIGID] != 0.0:
-        return rk4_rigid(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                         em, et, er, ex, ez, wk, nm, dp, entry, work)
-    if kind == KIND_ELASTICA:
-        return rk4_elastica(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                            em, et, er, ex, ez, wk, nm, dp, entry, work)
-    if kind == KIND_STIFFENED:
-        return rk4_stiffened(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                             pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
-    return rk4_quadratic(t, x, tau_m, hstep, nsteps, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                         em, et, er, ex, ez, wk, nm, dp, entry, work)
+    return steps(t, x, tau_m, hstep, nsteps, False, METHOD_RK4, sp, h, w2, mc, C, pm, pphi, pD,
+                 pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, np.zeros((7, 0, 0)), work,
+                 np.empty((4, x.shape[0] // 2)))
 
 
 def tip_kinematics(model):

@@ -62,8 +62,8 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg
 
+from ..arm.kernel import EX_A, EX_E, EX_E2, EX_F1, EX_F2, EX_F3, EX_P, METHOD_ETD4, METHOD_RK4
 from ..errors import ConfigError
-from .etd_kernel import EX_A, EX_E, EX_E2, EX_F1, EX_F2, EX_F3, EX_P
 
 __all__ = ["RK4", "ETD4", "INTEGRATORS", "ETD4_UNSUITED", "etd_matrices",
            "default_integrator", "default_integrator_name", "make_integrator"]
@@ -80,9 +80,6 @@ ETD4_UNSUITED = {
          "mode moves from 5,234 to about 500 rad/s, far from the rest linearisation ETD4 "
          "integrates exactly, and the run diverges")
     for nl in ("paper", "stiffened_second_order")}
-
-# the codes of the compiled loop's ``method`` argument (flexarm.sim.kernel.closed_loop)
-METHOD_RK4, METHOD_ETD4 = 0, 1
 
 
 @dataclass(frozen=True)

@@ -12,15 +12,14 @@ from ..arm.kernel import (
     KIND_STIFFENED,
     SP_KIND,
     SP_RIGID,
-    rhs,
-    rk4_elastica,
-    rk4_quadratic,
-    rk4_rigid,
-    rk4_stiffened,
+    WORK_ROWS,
+    steps_elastica,
+    steps_quadratic,
+    steps_rigid,
+    steps_stiffened,
     tip_normal_acceleration,
 )
 from ..control.kernel import block_step, reference_value
-from .etd_kernel import etd4_elastica, etd4_quadratic, etd4_stiffened
 
 STATUS_OK, STATUS_DIVERGED = 0, -1
 
@@ -50,18 +49,11 @@ def _finite_and_bounded(x, bounds, N):
 
 
 @njit(cache=True, inline="always")
-def _measure_rig(t, x, tau_held, k, noise, codes, steps, lin, ta, z, dx, sp, h, w2, mc, C, pm,
-                 pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry):
-    """z = the rig's channels at t: linear rows (encoders, gauges) or the accelerometer
-    (from dx/dt under the torque held over the sample before), plus noise[k], quantised."""
+def _measure_rig(x, dx, k, noise, codes, resolution, lin, ta, z):
+    """z = the rig's channels: linear rows (encoders, gauges) or the accelerometer (from
+    dx/dt at the sample instant, under the torque held over the sample before), plus
+    noise[k], quantised."""
     ns = x.shape[0]
-    need_dx = False
-    for i in range(codes.shape[0]):
-        if codes[i] == CH_ACCELEROMETER:
-            need_dx = True
-    if need_dx:
-        rhs(t, x, tau_held, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm,
-            dp, entry, dx)
     for i in range(codes.shape[0]):
         if codes[i] == CH_ACCELEROMETER:
             v = tip_normal_acceleration(x, dx, ta)
@@ -71,8 +63,8 @@ def _measure_rig(t, x, tau_held, k, noise, codes, steps, lin, ta, z, dx, sp, h, 
                 v += lin[i, j] * x[j]
         if noise.shape[0] > 0:
             v += noise[k, i]
-        if steps[i] > 0.0:
-            v = np.round(v / steps[i]) * steps[i]
+        if resolution[i] > 0.0:
+            v = np.round(v / resolution[i]) * resolution[i]
         z[i] = v
 
 
@@ -96,12 +88,14 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
     ns = x0.shape[0]
     x = x0.copy()
     rig = codes.shape[0] > 0
+    need_dx = False
+    for i in range(codes.shape[0]):
+        need_dx = need_dx or codes[i] == CH_ACCELEROMETER
     nz = codes.shape[0] if rig else ns
     y = np.empty(ns)
     z = np.empty(nz)
-    dx = np.empty(ns)
     bwork = np.empty(nz + Cc.shape[0] + xc.shape[0] + ns)
-    work = np.empty((5, ns))
+    work = np.empty((WORK_ROWS, ns))
     nw = np.empty((4, ns // 2))
     ref = np.zeros(3)
     hstep = Ts / n_sub
@@ -110,36 +104,40 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
     sub_count = 0
     rigid = sp[SP_RIGID] != 0.0
     kind = sp[SP_KIND]
-    exponential = method == 1
-    held = 0.0       # the torque on the plant over the sample before
+    tau = 0.0        # the torque on the plant over the sample before
     pending = 0.0    # with a delay: computed last sample, applied this one
-    for k in range(n_samples):
-        t = t0 + k * Ts
-        reference_value(t, rp, rtab, ref)
-        if rig:
-            _measure_rig(t, x, held, k, noise, codes, steps, lin, ta, z, dx, sp, h, w2, mc,
-                         C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry)
-            for i in range(ns):
-                y[i] = np.nan   # a law must not read the state behind the rig's sensors
-        else:
-            _measure(x, y, k, noise, quant)
-            for i in range(ns):
-                z[i] = y[i]
-        if out_z.shape[0] > k:
-            for i in range(nz):
-                out_z[k, i] = z[i]
-        tau_c = block_step(t, k, z, y, ref[0], ref[1], ref[2], cp, cs, kf, aq, ctab, grid,
-                           rules, centres, half_width, Ac, Bc, Bw, Cc, Dc, xc, tff, zref,
-                           xref, taumax, bwork)
-        if delay:
-            tau = pending
-            pending = tau_c
-        else:
-            tau = tau_c
-        held = tau
+    # With an accelerometer the stepper also returns dx/dt at the end of each sample, in
+    # work[0], for the next measurement; k = -1 computes it for the first one (zero steps,
+    # no torque yet), through the same call site (see below).
+    k = -1 if need_dx else 0
+    while k < n_samples:
+        t = t0 + k * Ts if k >= 0 else t0
+        n_this = 0
+        if k >= 0:
+            n_this = n_sub
+            reference_value(t, rp, rtab, ref)
+            if rig:
+                _measure_rig(x, work[0], k, noise, codes, steps, lin, ta, z)
+                for i in range(ns):
+                    y[i] = np.nan   # a law must not read the state behind the rig's sensors
+            else:
+                _measure(x, y, k, noise, quant)
+                for i in range(ns):
+                    z[i] = y[i]
+            if out_z.shape[0] > k:
+                for i in range(nz):
+                    out_z[k, i] = z[i]
+            tau_c = block_step(t, k, z, y, ref[0], ref[1], ref[2], cp, cs, kf, aq, ctab, grid,
+                               rules, centres, half_width, Ac, Bc, Bw, Cc, Dc, xc, tff, zref,
+                               xref, taumax, bwork)
+            if delay:
+                tau = pending
+                pending = tau_c
+            else:
+                tau = tau_c
         done = 0
-        while done < n_sub:
-            if sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
+        while True:
+            if done < n_this and sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
                 tr = t + done * hstep
                 out_t[nrec] = tr
                 for i in range(ns):
@@ -153,41 +151,40 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
                     reference_value(tr, rp, rtab, out_ref[nrec])
                 nrec += 1
             steps_ = rec_sub - (sub_count % rec_sub)
-            if steps_ > n_sub - done:
-                steps_ = n_sub - done
-            # the plant kinds dispatched here rather than through rk4_steps: every layer
-            # of compiled calls re-optimises and re-emits the linked RK4 bodies (~1.5 s)
+            if steps_ > n_this - done:
+                steps_ = n_this - done
+            # The stepper of the plant's kind (flexarm.arm.kernel.steps_*), dispatched here
+            # rather than through flexarm.arm.kernel.steps: every layer of compiled calls
+            # re-optimises and re-emits the linked bodies (~1.5 s).  This is each stepper's
+            # only call site: LLVM inlines a stepper at every call site, and a second one
+            # (for the accelerometer's dx/dt) doubled the loop's compile time (12.8 to 26 s);
+            # with ``end`` the stepper returns that dx/dt too.
             ts = t + done * hstep
+            end = need_dx and done + steps_ == n_this
             if rigid:
-                rk4_rigid(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb, pS,
-                          em, et, er, ex, ez, wk, nm, dp, entry, work)
-            elif exponential:
-                if kind == KIND_ELASTICA:
-                    etd4_elastica(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD,
-                                  pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw)
-                elif kind == KIND_STIFFENED:
-                    etd4_stiffened(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD,
-                                   pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work,
-                                   nw)
-                else:
-                    etd4_quadratic(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD,
-                                   pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work,
-                                   nw)
+                steps_rigid(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm, pphi,
+                            pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw)
             elif kind == KIND_ELASTICA:
-                rk4_elastica(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                             pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
+                steps_elastica(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm,
+                               pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
+                               work, nw)
             elif kind == KIND_STIFFENED:
-                rk4_stiffened(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                              pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
+                steps_stiffened(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm,
+                                pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
+                                work, nw)
             else:
-                rk4_quadratic(ts, x, tau, hstep, steps_, sp, h, w2, mc, C, pm, pphi, pD, pb,
-                              pS, em, et, er, ex, ez, wk, nm, dp, entry, work)
+                steps_quadratic(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm,
+                                pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
+                                work, nw)
             done += steps_
             sub_count += steps_
-        if not _finite_and_bounded(x, bounds, sp[2]):
+            if done >= n_this:
+                break
+        if k >= 0 and not _finite_and_bounded(x, bounds, sp[2]):
             for i in range(ns):
                 x_last[i] = x[i]
             return STATUS_DIVERGED, nrec, k
+        k += 1
     # final state
     if sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
         tr = t0 + n_samples * Ts

@@ -19,7 +19,6 @@ from ..arm.sensors import Sensor, SensorSet
 from ..control import kernel as ck
 from ..control.laws import Controller, _Compiled
 from ..errors import ConfigError, SimulationDiverged
-from . import etd_kernel as ek
 from .disturbance import Disturbance
 from .integrator import ETD4, RK4, default_integrator
 from .kernel import STATUS_OK, closed_loop
@@ -195,10 +194,10 @@ def divergence_bounds(model: ArmModel) -> np.ndarray:
 
 def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp,
                  entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
-                 x_last, method=0, etd=None):
+                 x_last, method, etd):
     """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
     x = x0.copy()
-    work = np.empty((5, x.size))
+    work = np.empty((pk.WORK_ROWS, x.size))
     nw = np.empty((4, x.size // 2))
     hstep = Ts / n_sub
     nrec = 0
@@ -236,11 +235,8 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                 out_ref[nrec] = buf
                 nrec += 1
             steps = min(rec_sub - sub_count % rec_sub, n_sub - done)
-            if method == ETD4.method:
-                ek.etd4_steps(t + done * hstep, x, tau, hstep, steps, *arrays, dp, entry, etd,
-                              work, nw)
-            else:
-                pk.rk4_steps(t + done * hstep, x, tau, hstep, steps, *arrays, dp, entry, work)
+            pk.steps(t + done * hstep, x, tau, hstep, steps, False, method, *arrays, dp, entry,
+                     etd, work, nw)
             done += steps
             sub_count += steps
         if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bounds[:-1])
