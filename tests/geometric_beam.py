@@ -62,9 +62,9 @@ from scipy.integrate import solve_bvp, solve_ivp
 from scipy.optimize import minimize
 
 __all__ = ["GeometricArm", "elastica_tip_load", "integrate_segments", "InputCase",
-           "OPEN_LOOP_CASES", "TABLE_CASES", "oracle_atol", "run_oracle", "run_flexarm",
-           "percent_of_peak", "SpinUp", "SpinUpController", "run_spin_up_flexarm",
-           "run_spin_up_oracle"]
+           "OPEN_LOOP_CASES", "TABLE_CASES", "paper_amplitude_case", "oracle_atol",
+           "run_oracle", "run_flexarm", "percent_of_peak", "SpinUp", "SpinUpController",
+           "run_spin_up_flexarm", "run_spin_up_oracle"]
 
 
 def _legendre_values(xi, n_deg: int):
@@ -420,16 +420,40 @@ class InputCase:
 
     ``kind = "bang-bang"``: +amplitude for ``time1``, -amplitude for ``time1``, then 0.
     ``kind = "sine"``: amplitude sin(2 pi t / time1) (``time1`` is the period).
+    ``kind = "blended-sine"`` (issue 13, the paper's amplitude): the hub driven from rest
+    onto the paper's task theta*(t) = A sin(2 pi t / T), ``amplitude`` A in rad and
+    ``time1`` the period T, by the inverse dynamics of the rigid arm (eq. 22),
+    tau_M = (I_0 + N^2 J_M) ddtheta* / N (``inertia`` and ``ratio``), with
+    theta* = A sin(2 pi t / T) b(t), b = 10 r^3 - 15 r^4 + 6 r^5, r = min(t / T, 1): the
+    lowest-order blend that starts at rest with zero and continuous torque, over one
+    period of the task.  The rigid model ignores the beam, so the hub lands on the
+    sinusoid only to within the flexible response (5.6 % of A at A = 2 rad); the torque is
+    the same for every model compared, which is all the comparison needs.
     flexarm and the oracle receive the same held samples, taken at the middle of each
     sample interval (the bang-bang switches fall on sample instants, so it is exact).
     """
 
     name: str
     kind: str
-    amplitude: float  # N m, motor side
+    amplitude: float  # N m, motor side (rad at the hub for "blended-sine")
     time1: float  # s
     duration: float  # s
     sample: float = 1e-3  # s
+    inertia: float = 0.0  # "blended-sine": the rigid arm's I_0 + N^2 J_M, kg m^2
+    ratio: float = 1.0  # "blended-sine": the gear ratio N
+
+    def reference(self, t):
+        """"blended-sine": theta*(t), its rate and its acceleration."""
+        t = np.asarray(t, float)
+        T = self.time1
+        r = np.clip(t / T, 0.0, 1.0)
+        inside = (t < T).astype(float)
+        b = 10 * r**3 - 15 * r**4 + 6 * r**5
+        db = inside * (30 * r**2 - 60 * r**3 + 30 * r**4) / T
+        ddb = inside * (60 * r - 180 * r**2 + 120 * r**3) / T**2
+        w = 2.0 * np.pi / T
+        s, c = self.amplitude * np.sin(w * t), self.amplitude * np.cos(w * t)
+        return s * b, w * c * b + s * db, -w * w * s * b + 2 * w * c * db + s * ddb
 
     def torque(self, t):
         t = np.asarray(t, float)
@@ -438,6 +462,8 @@ class InputCase:
                             np.where(t < 2.0 * self.time1, -self.amplitude, 0.0))
         if self.kind == "sine":
             return self.amplitude * np.sin(2.0 * np.pi * t / self.time1)
+        if self.kind == "blended-sine":
+            return self.inertia * self.reference(t)[2] / self.ratio
         raise ValueError(self.kind)
 
     @property
@@ -456,6 +482,9 @@ class InputCase:
 
     def describe(self) -> str:
         a = f"{self.amplitude:g}"
+        if self.kind == "blended-sine":
+            return (f"hub from rest onto {a} sin(2 pi t / {self.time1:g} s) rad, rigid inverse "
+                    f"dynamics, quintic blend over {self.time1:g} s; {self.duration:g} s")
         if self.kind == "bang-bang":
             return (f"tau_M = +{a} N m for {self.time1:g} s, -{a} N m for {self.time1:g} s, "
                     f"then 0; {self.duration:g} s")
@@ -474,6 +503,17 @@ TABLE_CASES = (
 )
 #: the two cases the tests assert on
 OPEN_LOOP_CASES = (TABLE_CASES[1], TABLE_CASES[4])
+
+
+def paper_amplitude_case(params, amplitude: float = 2.0, name: str = "paper amplitude",
+                         duration: float = 1.5) -> InputCase:
+    """Issue 13's case: the hub onto amplitude sin(2 pi t) (the paper's task is 2 rad),
+    1.5 s (one period of blend, half a period on the sinusoid).  The oracle's peaks at
+    2 rad: 182 mm at the tip (26 % of L) and 12.2 rad/s; at 2.5 rad 228 mm and 15.4 rad/s.
+    Peak motor torque 0.21 N m (0.26)."""
+    inertia = params.hub_inertia_rigid + params.gear_ratio**2 * params.motor_inertia
+    return InputCase(name, "blended-sine", amplitude, 1.0, duration, inertia=inertia,
+                     ratio=params.gear_ratio)
 
 
 def oracle_atol(arm: GeometricArm, scale: float = 1e-6) -> np.ndarray:
@@ -496,10 +536,11 @@ def run_oracle(arm: GeometricArm, case: InputCase, rtol=1e-9, atol_scale=1e-6):
 
 
 def run_flexarm(params, n_modes: int, nonlinearity: str, case: InputCase,
-                method: str = "simulate"):
+                method: str = "simulate", integrator=None):
     """flexarm's plant on the held torque of ``case``.
 
-    ``method="simulate"``: ``flexarm.simulate`` (compiled RK4 between samples) with
+    ``method="simulate"``: ``flexarm.simulate`` (the compiled loop, ``integrator`` or the
+    model's default one: ETD4 for "elastica" and "linear", RK4 otherwise) with
     ``flexarm.OpenLoop``; ``"solve_ivp"``: scipy DOP853 (rtol 1e-9) on ``ArmModel.rhs``,
     restarted at each sample.  Returns a dict like :func:`run_oracle`, with ``ok`` False
     and ``message`` set if the model failed (diverged or raised).
@@ -515,7 +556,7 @@ def run_flexarm(params, n_modes: int, nonlinearity: str, case: InputCase,
             tab_t = np.maximum(case.times[:-1] - 0.25 * case.sample, 0.0)
             ctrl = fa.OpenLoop(tab_t, case.held, model, sample_time=case.sample)
             res = fa.simulate(fa.FlexiblePlant(model), ctrl, case.duration,
-                              recorder=fa.Recorder(1.0 / case.sample))
+                              integrator=integrator, recorder=fa.Recorder(1.0 / case.sample))
             if not res.success:
                 raise RuntimeError(res.message)
             if res.t.shape != case.times.shape or not np.allclose(res.t, case.times,
@@ -614,7 +655,8 @@ def _spin_summary(t, u, speed, spin: SpinUp, ok: bool, message: str, seconds: fl
 
 
 def run_spin_up_flexarm(params, n_modes: int, nonlinearity: str, spin: SpinUp):
-    """flexarm's plant (flexarm.simulate, compiled RK4) under the :class:`SpinUp` PD."""
+    """flexarm's plant (flexarm.simulate, the default integrator) under the :class:`SpinUp`
+    PD."""
     import flexarm as fa
 
     t0 = time.perf_counter()

@@ -1,4 +1,5 @@
-"""Accuracy of the fixed-step RK4 between samples against a tight DOP853 reference.
+"""Accuracy of the integrators between samples, RK4 and ETD4, against a tight DOP853
+reference.
 
 The reference runs the same sampled-data loop in Python: at each sample it calls the
 controller on its own state, holds the torque, and integrates the plant's right-hand
@@ -17,7 +18,15 @@ Measured (Table I, two modes, gear mode 5234 rad/s):
   error of the gear mode every sample and the sgn term amplifies small differences.
 * the default omega_h = 0.5 (11 substeps per ms): open loop theta_J 4.2e-8 / 3.6e-8,
   u_tip 3.9e-7 / 3.4e-7 of peak (paper / stiffened); the stiff composite at 0.2 ms
-  theta_J 4.6e-5, u_tip 3.6e-4.
+  theta_J 4.6e-5, u_tip 3.6e-4.  These smooth 1 s cases flatter RK4: where a torque step
+  rings the undamped gear mode for long, its phase error adds up (3.7e-5 of peak tip
+  deflection on the 2 s "bang-bang small" of docs/fidelity.md, n = 2), and at n = 6 the
+  paper-amplitude case has 1.4e-5 (flexarm.sim.integrator).
+
+ETD4 (issue 13; "elastica", the default, and "linear"): the linear part, gear spring
+included, integrated exactly, at 3 substeps per ms for n = 2..4.  Measured on "elastica",
+n = 2: the paper-amplitude open loop 2.6e-8 / 8.2e-8 of peak over 0.6 s, the re-tuned
+composite 9.8e-8 / 6.9e-7 over 0.5 s; on "linear" it is the exact ZOH flow.
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flexarm import (
+    ETD4,
     RK4,
     ArmModel,
     Composite,
@@ -46,7 +56,7 @@ MODEL = ArmModel(n_modes=2, nonlinearity="paper")
 PLANT = FlexiblePlant(MODEL)
 
 
-def _reference_loop(plant, controller, duration):
+def _reference_loop(plant, controller, duration, x0=None):
     """States at the samples from the sampled-data loop integrated by DOP853."""
     arrays = plant.arrays()
     dp = np.zeros(5)  # no disturbance
@@ -63,7 +73,7 @@ def _reference_loop(plant, controller, duration):
                                rtol=1e-12, atol=1e-9)
     Ts = controller.sample_time
     n = round(duration / Ts)
-    x = plant.model.rest_state()
+    x = plant.model.rest_state() if x0 is None else np.array(x0, float)
     controller.reset()
     states, torques = [x.copy()], []
     for k in range(n):
@@ -86,10 +96,11 @@ def _errors(res, X):
     return e_th, e_u
 
 
-# open loop on the paper model and on the default (consistent stiffened) model
+# open loop on the paper model and on the consistent stiffened model (RK4's default kinds)
 @pytest.fixture(scope="module", params=["paper", "stiffened"])
 def open_loop_case(request):
-    model = MODEL if request.param == "paper" else ArmModel(n_modes=2)
+    model = MODEL if request.param == "paper" else ArmModel(n_modes=2,
+                                                             nonlinearity="stiffened")
     plant = FlexiblePlant(model)
     Ts = 1e-3
     t = np.arange(0.0, 1.0, Ts)
@@ -171,3 +182,142 @@ def test_default_step_stiff_closed_loop(composite_case):
     e_th, e_u = _errors(res, X)
     assert e_th < 1e-3
     assert e_u < 1e-3
+
+
+# --- ETD4: the exponential integrator (issue 13) --------------------------------------------
+ELASTICA = ArmModel(n_modes=2, nonlinearity="elastica")
+
+
+@pytest.fixture(scope="module")
+def paper_amplitude_case():
+    """Issue 13's open loop on "elastica", n = 2: the hub from rest onto 2 sin(2 pi t)
+    (geometric_beam.paper_amplitude_case), the first 0.6 s (peak tip deflection 0.1 m at
+    8 rad/s by then), against the DOP853 loop."""
+    from geometric_beam import paper_amplitude_case
+
+    case = paper_amplitude_case(ELASTICA.params, duration=0.6)
+    ctrl = OpenLoop(np.maximum(case.times[:-1] - 0.25 * case.sample, 0.0), case.held,
+                    ELASTICA, sample_time=case.sample)
+    plant = FlexiblePlant(ELASTICA)
+    X, torques = _reference_loop(plant, ctrl, case.duration)
+    return ctrl, X, torques, plant
+
+
+def _run_etd(ctrl, duration, plant, **kw):
+    res = simulate(plant, ctrl, duration, integrator=ETD4(**kw),
+                   recorder=Recorder(1.0 / ctrl.sample_time))
+    assert res.success, res.message
+    return res
+
+
+def _errors_of(model, res, X):
+    th_ref, u_ref = X[:, 1], model.tip_deflection(X)
+    return (np.abs(res.y[:, 1] - th_ref).max() / np.abs(th_ref).max(),
+            np.abs(model.tip_deflection(res.y) - u_ref).max() / np.abs(u_ref).max())
+
+
+def test_etd4_against_dop853_paper_amplitude(paper_amplitude_case):
+    """ETD4 at its default rule (3 substeps per 1 ms at n = 2, where RK4 takes 11) on
+    the paper-amplitude open loop: within 1e-6 of peak on theta_J and u_tip (measured
+    2.6e-8 / 8.2e-8; 5.5e-7 of peak tip deflection over the whole 1.5 s), two orders
+    below the model's own error against the exact beam (1e-4, docs/fidelity.md).  Twice
+    the substeps cut the error by 30 (measured; fourth order or better), so it is ETD4's
+    and not the reference's."""
+    ctrl, X, torques, plant = paper_amplitude_case
+    res = _run_etd(ctrl, 0.6, plant)
+    assert res.substeps == 3
+    np.testing.assert_array_equal(res.tau[:-1], torques)
+    assert np.abs(ELASTICA.tip_deflection(X)).max() > 0.05
+    e_th, e_u = _errors_of(ELASTICA, res, X)
+    e_th2, e_u2 = _errors_of(ELASTICA, _run_etd(ctrl, 0.6, plant, min_substeps=6), X)
+    assert e_th < 1e-6 and e_u < 1e-6, (e_th, e_u)
+    assert e_th / e_th2 > 10 and e_u / e_u2 > 10, (e_th / e_th2, e_u / e_u2)
+
+
+@pytest.fixture(scope="module")
+def elastica_composite_case():
+    """The re-tuned composite of flexarm reproduce (design_flexible: fuzzy SMC + discrete
+    LQR, Ts = 1 ms) on "elastica", n = 2, started on the reference 2 sin(2 pi t), 0.5 s."""
+    from flexarm import design_flexible
+
+    d = design_flexible(ELASTICA, 1e-3)
+    ctrl = d.composite(ELASTICA, Sine(2.0, 1.0))
+    x0 = ELASTICA.rest_state()
+    x0[ELASTICA.layout.dtheta_J] = 4 * np.pi
+    x0[ELASTICA.layout.dtheta_M] = ELASTICA.params.gear_ratio * 4 * np.pi
+    plant = FlexiblePlant(ELASTICA)
+    X, torques = _reference_loop(plant, ctrl, 0.5, x0)
+    return ctrl, X, torques, plant, x0
+
+
+def test_etd4_against_dop853_closed_loop(elastica_composite_case):
+    """ETD4 at its default rule in the re-tuned closed loop on "elastica": within 1e-5 of
+    peak (measured 9.8e-8 / 6.9e-7 on theta_J / u_tip over 0.5 s; the prototype measured
+    7e-7 over 2 s).  The torques differ by up to 6e-4 of their peak: the fuzzy law's
+    sgn(s) switches a sample earlier or later where s is near zero."""
+    ctrl, X, torques, plant, x0 = elastica_composite_case
+    res = simulate(plant, ctrl, 0.5, x0=x0, recorder=Recorder(1.0 / ctrl.sample_time))
+    assert res.success and res.substeps == 3, res.message
+    e_th, e_u = _errors_of(ELASTICA, res, X)
+    assert e_th < 1e-5 and e_u < 1e-5, (e_th, e_u)
+
+
+def test_etd4_is_the_exact_flow_of_the_linear_model():
+    """On "linear" the remainder N is the held torque alone, so ETDRK4 is the exact
+    zero-order-hold flow whatever the step: one substep per 1 ms sample equals the ZOH
+    state-space discretisation e^{A Ts} x + B_d tau to 1e-11, although the gear mode
+    (5,234 rad/s) turns by 5 rad in the step, where RK4 is unstable beyond 2.8."""
+    import scipy.linalg
+
+    lin = ArmModel(n_modes=2, nonlinearity="linear")
+    A, B = lin.linearize()
+    Ts = 1e-3
+    Z = np.zeros((A.shape[0] + 1,) * 2)
+    Z[:-1, :-1], Z[:-1, -1] = A * Ts, B[:, 0] * Ts
+    F = scipy.linalg.expm(Z)
+    Ad, Bd = F[:-1, :-1], F[:-1, -1]
+    x = lin.rest_state()
+    x[2], x[6], x[5] = 1e-3, 0.5, 0.2
+    ctrl = OpenLoop([0.0], [0.3], lin, sample_time=Ts)
+    res = simulate(FlexiblePlant(lin), ctrl, Ts, x0=x, integrator=ETD4(min_substeps=1,
+                                                                        omega_h=2.0),
+                   recorder=Recorder(1.0 / Ts))
+    assert res.substeps == 1
+    np.testing.assert_allclose(res.y[-1], Ad @ x + Bd * 0.3, rtol=1e-11,
+                               atol=1e-11 * np.abs(Ad @ x).max())
+
+
+def test_etd4_substep_rule():
+    """max(3, ceil(Ts omega_b / 0.5)), omega_b the fastest clamped-beam mode: 3, 3, 3, 5,
+    7 substeps per 1 ms for n = 2..6 (RK4: 11, 19, 22, 24, 27, set by the gear mode)."""
+    got = {n: ETD4().substeps(FlexiblePlant(ArmModel(n_modes=n, nonlinearity="elastica")),
+                              1e-3) for n in range(2, 7)}
+    assert got == {2: 3, 3: 3, 4: 3, 5: 5, 6: 7}
+    rk4 = {n: RK4().substeps(FlexiblePlant(ArmModel(n_modes=n, nonlinearity="elastica")),
+                             1e-3) for n in range(2, 7)}
+    assert all(rk4[n] > 3 * got[n] for n in (2, 3, 4))
+
+
+def test_default_integrator_and_refusals():
+    """ETD4 is the default for the flexible "elastica" and "linear" plants, RK4 for the
+    others and for the rigid plant; ETD4 is refused, in one line that says why, for
+    "paper" and "stiffened_second_order" (their gear mode moves far from the rest
+    linearisation) and for the rigid plant."""
+    from flexarm import ConfigError, RigidPlant
+    from flexarm.sim import default_integrator
+
+    for nl, kind in (("elastica", ETD4), ("linear", ETD4), ("stiffened", RK4),
+                     ("paper", RK4), ("stiffened_second_order", RK4)):
+        model = ArmModel(n_modes=2, nonlinearity=nl)
+        assert isinstance(default_integrator(FlexiblePlant(model)), kind), nl
+        assert isinstance(default_integrator(RigidPlant(model)), RK4)
+    ctrl = OpenLoop([0.0], [0.0], MODEL, sample_time=1e-3)
+    for plant in (PLANT, FlexiblePlant(ArmModel(n_modes=2,
+                                                nonlinearity="stiffened_second_order")),
+                  RigidPlant(ELASTICA)):
+        with pytest.raises(ConfigError) as err:
+            simulate(plant, ctrl, 0.01, integrator=ETD4())
+        msg = str(err.value)
+        assert "\n" not in msg and 'integrator = "etd4"' in msg and '"rk4"' in msg
+    assert "gear mode" in str(pytest.raises(ConfigError, simulate, PLANT, ctrl, 0.01,
+                                            integrator=ETD4()).value)
