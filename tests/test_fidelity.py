@@ -28,6 +28,7 @@ from geometric_beam import (
     SpinUp,
     elastica_tip_load,
     oracle_atol,
+    paper_amplitude_case,
     percent_of_peak,
     run_flexarm,
     run_oracle,
@@ -37,6 +38,9 @@ from geometric_beam import (
 P = fa.TABLE_I
 N_MODES = (2, 4, 6)  # the table in docs/fidelity.md has 2..6
 CASE_IDS = [c.name for c in OPEN_LOOP_CASES]
+DEFAULT = fa.NONLINEARITIES[0]  # the default plant model ("elastica" since issue 13)
+#: issue 13's case: the hub from rest onto the paper's 2 sin(2 pi t), 1.5 s
+PAPER_CASE = paper_amplitude_case(P)
 
 
 
@@ -222,7 +226,64 @@ def test_stiffened_beats_paper(runs, case, n):
         assert es < ep, (sig, es, ep)
 
 
-# --- (iii) spin-up above the first clamped frequency --------------------------------------
+# --- (iii) the paper's amplitude: issue 13 ----------------------------------------------------
+def test_default_is_the_elastica():
+    """Issue 13 made the geometrically exact "elastica" the default model."""
+    assert DEFAULT == "elastica" and fa.ArmModel().nonlinearity == DEFAULT
+
+
+@pytest.fixture(scope="module")
+def paper_oracle(runs):
+    return runs.oracle(PAPER_CASE)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6])
+def test_default_model_within_issue13_criterion_at_paper_amplitude(runs, paper_oracle, n):
+    """Issue 13: at the paper's amplitude (hub from rest onto 2 sin(2 pi t), 182 mm at the
+    tip, 26 % of L, and 12.2 rad/s), the default model ("elastica" with its default
+    integrator, ETD4) within 0.2 % of peak tip deflection and 0.05 % of peak hub angle of
+    the exact beam over 1.5 s, for n = 2..6.  Measured (n = 2..6): u_tip 0.011, 8.2e-4,
+    4.2e-4, 6.8e-5, 0.001 %; theta_J 8.1e-4, 1.3e-4, 7.3e-5, 1.1e-5, 1.9e-4 %.  The
+    previous default "stiffened" is off by 1.65 % / 0.13 %, "linear" by 8.8 % / 0.66 %
+    (docs/fidelity.md, table 6)."""
+    o = paper_oracle
+    assert np.abs(o["u_tip"]).max() > 0.17  # the amplitude of the issue: not vacuous
+    f = runs.flexarm(n, DEFAULT, PAPER_CASE)
+    assert f["ok"], f["message"]
+    tip = percent_of_peak(f["u_tip"], o["u_tip"])
+    hub = percent_of_peak(f["theta_J"], o["theta_J"])
+    assert tip <= 0.2 and hub <= 0.05, (n, tip, hub)
+
+
+def test_stiffened_misses_issue13_criterion_at_paper_amplitude(runs, paper_oracle):
+    """Why the default changed: "stiffened", the previous default, is off by 1.65 % of
+    peak tip deflection at the paper's amplitude (n = 2; its error grows like the
+    deflection to the 3.5th power beyond the 85 mm of the large bang-bang)."""
+    f = runs.flexarm(2, "stiffened", PAPER_CASE)
+    assert f["ok"], f["message"]
+    assert percent_of_peak(f["u_tip"], paper_oracle["u_tip"]) > 1.0
+
+
+@pytest.mark.parametrize("n", N_MODES)
+@pytest.mark.parametrize("case", OPEN_LOOP_CASES, ids=CASE_IDS)
+def test_default_model_within_0p2_percent_on_the_small_cases(runs, case, n):
+    """Issue 6's criterion, and issue 13's "the small cases stay as good as today or
+    better", for the default "elastica": within 0.2 % of peak tip deflection, and no
+    worse than "stiffened" (the previous default) on the tip deflection.  Measured
+    (n = 2 / 4 / 6): bang-bang 0.006 / 7e-4 / 5e-4 %, sine 0.010 / 3e-4 / 2e-4 %
+    ("stiffened": 0.011 / 0.010 / 0.010 and 0.064 / 0.071 / 0.071 %).  On the two smallest
+    cases of docs/fidelity.md (not asserted here) "elastica" is slightly worse than
+    "stiffened" at n = 2: 0.0070 against 0.0066 % and 0.0011 against 0.00086 %."""
+    o = runs.oracle(case)
+    e = runs.flexarm(n, DEFAULT, case)
+    s = runs.flexarm(n, "stiffened", case)
+    assert e["ok"], e["message"]
+    err = percent_of_peak(e["u_tip"], o["u_tip"])
+    assert err < 0.2, (n, case.name, err)
+    assert err <= percent_of_peak(s["u_tip"], o["u_tip"])
+
+
+# --- (iv) spin-up above the first clamped frequency ---------------------------------------
 SPIN = SpinUp(speed=27.0, ramp=2.0, duration=4.0)
 
 
@@ -245,12 +306,13 @@ def test_spin_up_paper_model_diverges():
     assert 0.95 * w1 < r["dtheta_J"][-1] < SPIN.speed
 
 
+@pytest.mark.parametrize("nl", ["stiffened", "elastica"])
 @pytest.mark.parametrize("n", [2, 4])
-def test_spin_up_stiffened_model_stays_bounded(n):
-    """The stiffened model, driven the same way, holds 27 rad/s with the tip vibrating by
-    about 1.6 mm (the residue of the ramp; undamped), and that vibration does not grow.
-    (The exact beam under the same drive: 1.58 mm, docs/fidelity.md.)"""
-    r = run_spin_up_flexarm(P, n, "stiffened", SPIN)
+def test_spin_up_stiffened_model_stays_bounded(n, nl):
+    """The stiffened model and the elastica, driven the same way, hold 27 rad/s with the
+    tip vibrating by about 1.6 mm (the residue of the ramp; undamped), and that vibration
+    does not grow.  (The exact beam under the same drive: 1.58 mm, docs/fidelity.md.)"""
+    r = run_spin_up_flexarm(P, n, nl, SPIN)
     assert r["ok"], r["message"]
     t, u = r["t"], r["u_tip"]
     assert abs(r["dtheta_J"][-1] / SPIN.speed - 1.0) < 0.02

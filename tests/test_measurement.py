@@ -30,7 +30,7 @@ def test_default_rig_channels_and_their_error_variance():
                                [steps[0]**2 / 12, steps[1]**2 / 12, 1e-12, 1e-4], rtol=1e-12)
 
 
-@pytest.mark.parametrize("nl", ["stiffened", "linear"])
+@pytest.mark.parametrize("nl", ["elastica", "stiffened", "linear"])
 def test_compiled_measurement_equals_the_python_one(nl):
     """The compiled channels (a simulation's recorded z) equal SensorSet.measure on the
     recorded state, with the same noise row and the torque held over the sample before:
@@ -115,10 +115,16 @@ def test_a_law_that_reads_the_state_is_refused_on_the_rig_sensors():
 
 
 def test_tip_kinematics_layout():
-    model = fa.ArmModel(P, 2)
+    """[L, kind, phi(L), phi'(L), D(L)], and the elastica's node rule after that."""
+    model = fa.ArmModel(P, 2, "stiffened")
     ta = pk.tip_kinematics(model)
-    assert ta[0] == P.length and ta[1] == 1.0
+    assert ta[0] == P.length and ta[1] == pk.TIP_DRAWN_IN
     assert ta.size == 2 + 2 * 2 + 4
+    assert pk.tip_kinematics(fa.ArmModel(P, 2, "paper"))[1] == pk.TIP_FLAT
+    model = fa.ArmModel(P, 2, "elastica")
+    ta = pk.tip_kinematics(model)
+    nq = model.link.quadrature.size
+    assert ta[1] == pk.TIP_ELASTICA and ta.size == 2 + 2 * 2 + 4 + nq + 2 * nq
 
 
 def test_scenario_sensors_table():

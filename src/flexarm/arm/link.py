@@ -126,7 +126,7 @@ __all__ = ["NONLINEARITIES", "Link", "QuadraticLink", "ForeshortenedLink", "Elas
            "make_link"]
 
 #: the plant models (kinetic and bending energy), the default first
-NONLINEARITIES = ("stiffened", "elastica", "stiffened_second_order", "paper", "linear")
+NONLINEARITIES = ("elastica", "stiffened", "stiffened_second_order", "paper", "linear")
 
 
 class Link:

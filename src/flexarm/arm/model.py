@@ -65,7 +65,7 @@ class ArmModel:
     """
 
     def __init__(self, params: ArmParameters = TABLE_I, n_modes: int = 2,
-                 nonlinearity: str = "stiffened"):
+                 nonlinearity: str = "elastica"):
         self.params = params
         self.modes: ModeSet = clamped_mass_modes(params, n_modes)
         self.link: Link = make_link(nonlinearity, self.modes, params)
