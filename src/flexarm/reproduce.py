@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .arm import ArmModel
+from .arm import NONLINEARITIES, ArmModel
 from .control import (
     PAPER_FAST_GAIN,
     SMC,
@@ -153,21 +153,22 @@ def _paper_design_on(model, dur):
 
 
 def _flexible_section(out, dur, lines, metrics, settings):
-    """The paper's composite design on the full plant, for the stiffened and the paper model."""
+    """The paper's composite design on the full plant, for the default and the paper model."""
     runs = {}
-    for nl in ("stiffened", "paper"):
+    default = NONLINEARITIES[0]
+    for nl in (default, "paper"):
         model = ArmModel(n_modes=PAPER["n_modes"], nonlinearity=nl)
         res, ctrl = _paper_design_on(model, dur)
         runs[nl] = run_metrics(res, 1.0)
-        if nl == "stiffened":
+        if nl == default:
             settings["flexible_paper_design"] = {"controller": ctrl.settings(),
                                                  "plant": "flexible", "n_modes": model.n_modes,
-                                                 "models": ["stiffened", "paper"]}
+                                                 "models": [default, "paper"]}
             if res.t.size > 1:
                 plot_run(res, out / "flexible_paper_design.png",
                          "paper composite design, full plant")
-    metrics["flexible_paper_design"] = dict(runs["stiffened"])
-    metrics["flexible_paper_design"]["nonlinearity"] = "stiffened"
+    metrics["flexible_paper_design"] = dict(runs[default])
+    metrics["flexible_paper_design"]["nonlinearity"] = default
     metrics["flexible_paper_design"]["paper_model"] = runs["paper"]
     model = ArmModel(n_modes=PAPER["n_modes"])
     free = model.chain_frequencies()
@@ -178,7 +179,7 @@ def _flexible_section(out, dur, lines, metrics, settings):
               "deadbeat s-gain, plus the continuous-time LQR fast gain from the paper's Q and R.",
               "",
               "| plant model | status | message |", "|---|---|---|"]
-    for nl in ("stiffened", "paper"):
+    for nl in (default, "paper"):
         lines.append(f"| {nl} | {runs[nl]['status']} | {runs[nl]['message']} |")
     lines += ["",
               "Diagnosis, time-scale separation: the slow loop's bandwidth (lambda = 70 rad/s, "
