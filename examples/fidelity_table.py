@@ -1,13 +1,17 @@
-"""Regenerate the fidelity tables of ``docs/fidelity.md`` (issue 6).
+"""Regenerate the fidelity tables of ``docs/fidelity.md`` (issues 6 and 13).
 
 The geometrically exact oracle of the tests (``tests/geometric_beam.py``: an inextensible
 Euler elastica of the whole motor - gear - hub - beam - payload chain) is run on the
-open-loop torques of ``TABLE_CASES``; flexarm's plant is run on the same sampled torques
-for every option of ``flexarm.NONLINEARITIES`` and n = 2..6, and the table gives the
-largest error of theta_J and of the hub-frame tip deflection u_tip in % of that signal's
-peak over the run.  Also: the same comparison against the oracle with a small-slope
-bending energy (a diagnostic), the spin-up above omega_1, and optionally the oracle's own
-convergence.
+open-loop torques of ``TABLE_CASES`` and of the two paper-amplitude cases of issue 13
+(``paper_amplitude_case``, the hub onto 2 and 2.5 sin(2 pi t)); flexarm's plant is run on
+the same sampled torques for every option of ``flexarm.NONLINEARITIES`` and n = 2..6, each
+with its default integrator (ETD4 for "elastica" and "linear", RK4 otherwise), and the
+tables give the largest error of theta_J and of the hub-frame tip deflection u_tip in % of
+that signal's peak over the run.  For the paper-amplitude case also the cost: the median
+wall time of three warm runs per simulated second, measured one after the other in the
+main process once the table's jobs are done.  Also: the same comparison against the
+oracle with a small-slope bending energy (a diagnostic), the spin-up above omega_1, and
+optionally the oracle's own convergence.
 
 Usage (from the repository root)::
 
@@ -15,7 +19,7 @@ Usage (from the repository root)::
     .venv/bin/python examples/fidelity_table.py --write    # and update docs/fidelity.md
     .venv/bin/python examples/fidelity_table.py --convergence --write
 
-About 4 minutes with two processes on an idle machine (``--jobs``); ``--convergence``
+About 6 minutes with two processes on an idle machine (``--jobs``); ``--convergence``
 adds about 5.
 """
 
@@ -40,6 +44,7 @@ from geometric_beam import (  # noqa: E402
     TABLE_CASES,
     GeometricArm,
     SpinUp,
+    paper_amplitude_case,
     percent_of_peak,
     run_flexarm,
     run_oracle,
@@ -49,6 +54,10 @@ from geometric_beam import (  # noqa: E402
 
 P = fa.TABLE_I
 N_MODES = (2, 3, 4, 5, 6)
+#: issue 13's cases, after TABLE_CASES in the job indices
+PAPER_CASES = (paper_amplitude_case(P), paper_amplitude_case(P, 2.5, "larger (2.5 rad)"))
+CASES = TABLE_CASES + PAPER_CASES
+NP = len(TABLE_CASES)  # index of the first paper-amplitude case
 SPIN = SpinUp(speed=27.0, ramp=2.0, duration=4.0)
 DOC = ROOT / "docs" / "fidelity.md"
 
@@ -58,10 +67,10 @@ def _task(job):
     kind = job[0]
     if kind == "oracle":
         _, ci, bending = job
-        r = run_oracle(GeometricArm.from_params(P, bending=bending), TABLE_CASES[ci])
+        r = run_oracle(GeometricArm.from_params(P, bending=bending), CASES[ci])
     elif kind == "flexarm":
         _, option, n, ci = job
-        r = run_flexarm(P, n, option, TABLE_CASES[ci])
+        r = run_flexarm(P, n, option, CASES[ci])
     elif kind == "spin_flexarm":
         _, option, n = job
         r = run_spin_up_flexarm(P, n, option, SPIN)
@@ -126,10 +135,11 @@ def _cell(f, o):
             f"{_fmt(percent_of_peak(f['u_tip'], o['u_tip']))}")
 
 
-def cases_table(res):
+def cases_table(res, cases=range(NP)):
     lines = ["| case | motor torque | peak hub speed | peak u_tip | oracle run |",
              "|---|---|---|---|---|"]
-    for ci, c in enumerate(TABLE_CASES):
+    for ci in cases:
+        c = CASES[ci]
         o = res[("oracle", ci, "exact")]
         lines.append(f"| {c.name} | {c.describe()} | {np.abs(o['dtheta_J']).max():.2f} rad/s "
                      f"| {1e3 * np.abs(o['u_tip']).max():.1f} mm | {o['seconds']:.0f} s |")
@@ -145,6 +155,36 @@ def error_table(res, bending="exact", n_modes=N_MODES):
                      for ci in range(len(TABLE_CASES))]
             lines.append(f"| {option} | {n} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def paper_table(res, cost):
+    """Issue 13: every option on the paper-amplitude cases, with the cost."""
+    head = ("| model | n | " + " | ".join(CASES[ci].name for ci in range(NP, len(CASES)))
+            + " | integrator | wall time per simulated second |")
+    lines = [head, "|---|---|" + "---|" * (len(CASES) - NP) + "---|---|"]
+    for option in fa.NONLINEARITIES:
+        for n in N_MODES:
+            cells = [_cell(res[("flexarm", option, n, ci)], res[("oracle", ci, "exact")])
+                     for ci in range(NP, len(CASES))]
+            name, sub, sec = cost[(option, n)]
+            cells += [f"{name}, {sub} substeps",
+                      f"{1e3 * sec:.3g} ms" if sec is not None else "- (diverges)"]
+            lines.append(f"| {option} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def measure_cost(option, n, reps=3):
+    """(integrator, substeps per sample, median wall s per simulated s) of the default
+    integrator on the paper-amplitude case; None for a run that does not complete."""
+    case = PAPER_CASES[0]
+    model = fa.ArmModel(P, n, option)
+    integ = fa.sim.default_integrator(fa.FlexiblePlant(model))
+    sub = integ.substeps(fa.FlexiblePlant(model), case.sample)
+    run_flexarm(P, n, option, case)  # warm: compiled, cached
+    runs = [run_flexarm(P, n, option, case) for _ in range(reps)]
+    if not all(r["ok"] for r in runs):
+        return integ.name, sub, None
+    return integ.name, sub, float(np.median([r["seconds"] for r in runs])) / case.duration
 
 
 def spin_table(res, n_modes):
@@ -228,18 +268,22 @@ def main(argv=None):
     jobs = [("spin_oracle",)]
     jobs += [("oracle", ci, b) for ci in range(len(TABLE_CASES))
              for b in ("exact", "small_slope")]
+    jobs += [("oracle", ci, "exact") for ci in range(NP, len(CASES))]
     if args.convergence:
         jobs = [("convergence", *_conv_key(item)) for item in CONVERGENCE] + jobs
     jobs += [("flexarm", o, n, ci) for o in fa.NONLINEARITIES for n in N_MODES
-             for ci in range(len(TABLE_CASES))]
-    jobs += [("spin_flexarm", o, n) for o in fa.NONLINEARITIES for n in (2, 6)]
+             for ci in range(len(CASES))]
+    jobs += [("spin_flexarm", o, n) for o in fa.NONLINEARITIES for n in (2, 4, 6)]
     res = _run_all(jobs, args.jobs)
+    cost = {(o, n): measure_cost(o, n) for o in fa.NONLINEARITIES for n in N_MODES}
 
     blocks = {
         "fidelity-cases": cases_table(res),
         "fidelity-table": error_table(res),
         "fidelity-small-slope": error_table(res, "small_slope", (2, 6)),
-        "fidelity-spin-up": spin_table(res, (2, 6)),
+        "fidelity-spin-up": spin_table(res, (2, 4, 6)),
+        "fidelity-paper-cases": cases_table(res, range(NP, len(CASES))),
+        "fidelity-paper": paper_table(res, cost),
     }
     if args.convergence:
         blocks["oracle-convergence"] = convergence_table(res)

@@ -49,6 +49,10 @@ def test_modes_table_and_plot(tmp_path, capsys):
     ("[disturbance]\nentry = 'wrist'\n", "disturbance.entry"),
     ("[controller]\ntype = 'openloop'\ntorque_file = 'missing.csv'\n", "controller.torque_file"),
     ("[arm]\ndensity = nan\n", "arm.density"),
+    ("[simulation]\nintegrator = 'euler'\n", "simulation.integrator"),
+    ("[model]\nnonlinearity = 'paper'\n[simulation]\nintegrator = 'etd4'\n",
+     "simulation.integrator"),
+    ("[simulation]\nplant = 'rigid'\nintegrator = 'etd4'\n", "simulation.integrator"),
 ])
 def test_bad_config_one_line_error(tmp_path, text, key):
     f = tmp_path / "bad.toml"
@@ -60,6 +64,27 @@ def test_bad_config_one_line_error(tmp_path, text, key):
     assert len(lines) == 1 and "Traceback" not in se, se
     assert key in lines[0]
     assert not out.exists()  # nothing written on refusal
+
+
+def test_integrator_defaults_per_model():
+    """[simulation] integrator is resolved into settings.toml: "etd4" for the flexible
+    "elastica" (the default) and "linear", "rk4" for the other options and the rigid plant;
+    a given value is kept and built."""
+    from flexarm import ETD4, RK4
+    from flexarm.scenario import build, resolve
+
+    def integ(**tables):
+        return resolve(tables)["simulation"]["integrator"]
+
+    assert integ() == "etd4"
+    assert integ(model={"nonlinearity": "linear"}) == "etd4"
+    for nl in ("stiffened", "stiffened_second_order", "paper"):
+        assert integ(model={"nonlinearity": nl}) == "rk4"
+    assert integ(simulation={"plant": "rigid"}) == "rk4"
+    st = resolve({"simulation": {"integrator": "rk4", "omega_h": 0.25}})
+    assert build(st).integrator == RK4(0.25)
+    st = resolve({"model": {"nonlinearity": "stiffened"}, "simulation": {"integrator": "etd4"}})
+    assert build(st).integrator == ETD4()
 
 
 def test_bad_config_keeps_previous_output(tmp_path):
