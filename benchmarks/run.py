@@ -36,6 +36,8 @@ TS = PAPER["sample_time"]
 DESIGN = fa.design_flexible(fa.ArmModel(n_modes=2), PAPER["sample_time"])
 R_FAST = DESIGN.R
 TARGETS = {"speedup_vs_reference": 50.0, "real_time_factor": 100.0,
+           # issue 13: the default model ("elastica", ETD4) in the full closed loop at n = 2
+           "default_real_time_factor": 50.0,
            "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0,
            # an animation of a 5 s run at 25 fps renders faster than it plays
            "animate_5s_25fps_s": 5.0}
@@ -79,53 +81,88 @@ def disturbance():
 
 
 # --- 1 + 2: the flexible closed loop against the reference --------------------------------
-def bench_closed_loop(reps, ref_reps, dur=5.0, ref_dur=0.5):
-    model = fa.ArmModel(n_modes=2)
+def timed_interleaved(fns, reps):
+    """Time several callables in alternation (rep 1 of each, rep 2 of each, ...): on a
+    shared machine their ratios are then measured under the same load."""
+    ts = [[] for _ in fns]
+    outs = [None] * len(fns)
+    for _ in range(reps):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            outs[i] = fn()
+            ts[i].append(time.perf_counter() - t0)
+    return outs, [stats(t) for t in ts]
+
+
+def _closed_loop_setup(nonlinearity):
+    model = fa.ArmModel(n_modes=2, nonlinearity=nonlinearity)
     plant = fa.FlexiblePlant(model)
     x0 = on_reference_state(model)
-    dist = disturbance()
     ctrl = composite(model)
-    fa.simulate(plant, ctrl, 0.01, dist, x0=x0)  # load / compile outside the timing
-    ours, t_ours = timed(lambda: fa.simulate(plant, ctrl, dur, dist, x0=x0), reps)
-    n_sub = ours.substeps
-    ref_ctrl = composite(model)
-    (ref_y, ref_tau), t_ref = timed(
-        lambda: reference_closed_loop(model, ref_ctrl, ref_dur, TS, n_sub, x0, dist), ref_reps)
-    k = ref_y.shape[0]
-    ours_y = ours.y[:k]                      # ours records at 1 kHz = the sample instants
-    th_o, th_r = ours_y[:, 1], ref_y[:, 1]
-    u_o, u_r = model.tip_deflection(ours_y), model.tip_deflection(ref_y)
-    agree = {
-        "window_s": ref_dur,
-        "theta_J_max_abs_diff_rad": float(np.abs(th_o - th_r).max()),
-        "theta_J_peak_rad": float(np.abs(th_r).max()),
-        "theta_J_rel_to_peak": float(np.abs(th_o - th_r).max() / np.abs(th_r).max()),
-        "u_tip_max_abs_diff_m": float(np.abs(u_o - u_r).max()),
-        "u_tip_peak_m": float(np.abs(u_r).max()),
-        "u_tip_rel_to_peak": float(np.abs(u_o - u_r).max() / np.abs(u_r).max()),
-        "tau_max_abs_diff_Nm": float(np.abs(ours.tau[:k - 1] - ref_tau).max()),
-    }
-    ours_ps = scaled(t_ours, dur)
-    ref_ps = scaled(t_ref, ref_dur)
-    n_rhs = round(dur / TS) * n_sub * 4
-    return {
-        "case": "full flexible closed loop, n = 2, re-tuned fuzzy SMC + discrete LQR "
-                f"(R = {R_FAST:g}), reference 2 sin(2 pi t), E = 20 sin t, Ts = 1 ms",
-        "status": ours.status, "simulated_s": dur, "reference_simulated_s": ref_dur,
-        "substeps": n_sub, "ours": t_ours, "reference": t_ref,
-        "ours_per_simulated_s": ours_ps, "reference_per_simulated_s": ref_ps,
-        "speedup": ref_ps["median_s"] / ours_ps["median_s"],
-        "real_time_factor": dur / t_ours["median_s"],
-        "reference_real_time_factor": ref_dur / t_ref["median_s"],
-        "ours_ns_per_rhs_eval": t_ours["median_s"] / n_rhs * 1e9,
-        "reference_us_per_rhs_eval": ref_ps["median_s"] / (n_rhs / dur) * 1e6,
-        "agreement": agree,
-    }
+    fa.simulate(plant, ctrl, 0.01, disturbance(), x0=x0)  # load / compile outside the timing
+    return model, plant, x0, ctrl
+
+
+def bench_closed_loop(reps, ref_reps, dur=5.0, ref_dur=0.5):
+    """The re-tuned closed loop at n = 2 on the default model ("elastica", ETD4) and on
+    "stiffened" (RK4, the default before issue 13), timed in alternation, each against
+    the plain reference (numpy RHS + RK4 at RK4's default step)."""
+    models = {nl: _closed_loop_setup(nl) for nl in (fa.NONLINEARITIES[0], "stiffened")}
+    dist = disturbance()
+    fns = [lambda m=m: fa.simulate(m[1], m[3], dur, dist, x0=m[2]) for m in models.values()]
+    results, times = timed_interleaved(fns, reps)
+    out = {}
+    for (nl, (model, plant, x0, _)), ours, t_ours in zip(models.items(), results, times,
+                                                         strict=True):
+        n_sub = ours.substeps
+        integ = fa.sim.default_integrator(plant)
+        ref_sub = fa.RK4().substeps(plant, TS)
+        ref_ctrl = composite(model)
+        (ref_y, ref_tau), t_ref = timed(
+            lambda model=model, ref_ctrl=ref_ctrl, ref_sub=ref_sub, x0=x0:
+            reference_closed_loop(model, ref_ctrl, ref_dur, TS, ref_sub, x0, dist), ref_reps)
+        k = ref_y.shape[0]
+        ours_y = ours.y[:k]                  # ours records at 1 kHz = the sample instants
+        th_o, th_r = ours_y[:, 1], ref_y[:, 1]
+        u_o, u_r = model.tip_deflection(ours_y), model.tip_deflection(ref_y)
+        agree = {
+            "window_s": ref_dur,
+            "theta_J_max_abs_diff_rad": float(np.abs(th_o - th_r).max()),
+            "theta_J_peak_rad": float(np.abs(th_r).max()),
+            "theta_J_rel_to_peak": float(np.abs(th_o - th_r).max() / np.abs(th_r).max()),
+            "u_tip_max_abs_diff_m": float(np.abs(u_o - u_r).max()),
+            "u_tip_peak_m": float(np.abs(u_r).max()),
+            "u_tip_rel_to_peak": float(np.abs(u_o - u_r).max() / np.abs(u_r).max()),
+            "tau_max_abs_diff_Nm": float(np.abs(ours.tau[:k - 1] - ref_tau).max()),
+        }
+        ours_ps = scaled(t_ours, dur)
+        ref_ps = scaled(t_ref, ref_dur)
+        n_rhs = round(dur / TS) * n_sub * 4
+        out[nl] = {
+            "case": f"full flexible closed loop, n = 2, \"{nl}\", re-tuned fuzzy SMC + discrete "
+                    f"LQR (R = {R_FAST:g}), reference 2 sin(2 pi t), E = 20 sin t, Ts = 1 ms",
+            "nonlinearity": nl, "integrator": integ.name, "reference_substeps": ref_sub,
+            "status": ours.status, "simulated_s": dur, "reference_simulated_s": ref_dur,
+            "substeps": n_sub, "ours": t_ours, "reference": t_ref,
+            "ours_per_simulated_s": ours_ps, "reference_per_simulated_s": ref_ps,
+            "speedup": ref_ps["median_s"] / ours_ps["median_s"],
+            "real_time_factor": dur / t_ours["median_s"],
+            "real_time_factor_best": dur / t_ours["min_s"],
+            "reference_real_time_factor": ref_dur / t_ref["median_s"],
+            "ours_ns_per_rhs_eval": t_ours["median_s"] / n_rhs * 1e9,
+            "reference_us_per_rhs_eval": ref_ps["median_s"] / (
+                round(ref_dur / TS) * ref_sub * 4 / ref_dur) * 1e6,
+            "agreement": agree,
+        }
+    default, st = out[fa.NONLINEARITIES[0]], out["stiffened"]
+    return {**default, "stiffened": st,
+            "vs_stiffened": st["ours"]["median_s"] / default["ours"]["median_s"]}
 
 
 def bench_openloop_n2(reps, dur=1.0):
-    """The open-loop case of the first version of this file (kept for continuity)."""
-    model = fa.ArmModel(n_modes=2)
+    """The open-loop case of the first version of this file (kept for continuity: on
+    "stiffened", RK4, the default model then)."""
+    model = fa.ArmModel(n_modes=2, nonlinearity="stiffened")
     profile_t, profile_tau = [0.0, 0.2, 0.4], [0.05, -0.05, 0.0]
     ctrl = fa.OpenLoop(profile_t, profile_tau, model, TS)
     plant = fa.FlexiblePlant(model)
@@ -148,28 +185,32 @@ def bench_openloop_n2(reps, dur=1.0):
 MODE_DURATIONS = {1: 0.5, 2: 0.5, 4: 0.2, 8: 0.05, 12: 0.05}
 
 
-def _bench_one_n(n, reps):
+def _bench_one_n(n, reps, nonlinearity):
     dur = MODE_DURATIONS[n]
-    model = fa.ArmModel(n_modes=n)
+    model = fa.ArmModel(n_modes=n, nonlinearity=nonlinearity)
     plant = fa.FlexiblePlant(model)
     ol = fa.OpenLoop([0.0, 0.2, 0.4], [0.05, -0.05, 0.0], model, TS)
     fa.simulate(plant, ol, 0.002)
     r_ol, t_ol = timed(lambda: fa.simulate(plant, ol, dur), reps)
-    return {"n": n, "simulated_s": dur, "max_frequency_rad_s": model.max_frequency,
-            "substeps": r_ol.substeps,
-            "mass_points": int(np.asarray(model.kernel_points[0]).size),
+    return {"n": n, "nonlinearity": nonlinearity, "simulated_s": dur,
+            "max_frequency_rad_s": model.max_frequency, "substeps": r_ol.substeps,
+            "integrator": fa.sim.default_integrator(plant).name,
+            "mass_points": (int(model.link.quadrature.size) if nonlinearity == "elastica"
+                            else int(np.asarray(model.kernel_points[0]).size)),
             "openloop_per_simulated_s": scaled(t_ol, dur),
             "openloop_per_substep_us": t_ol["median_s"] / dur / (r_ol.substeps / TS) * 1e6,
             "ns_per_rhs_eval": t_ol["median_s"] / (round(dur / TS) * r_ol.substeps * 4) * 1e9}
 
 
-def bench_modes(reps, ns=(1, 2, 4, 8, 12)):
+def bench_modes(reps, ns=(1, 2, 4, 8, 12), nonlinearity="stiffened"):
     """Open loop (torque pulses from rest) per n; short runs for large n, scaled per second.
 
     Open loop rather than the composite: the cost of the plant path is what grows with n
-    (the controller's cost per sample is a few us at any n).
+    (the controller's cost per sample is a few us at any n).  Each model with its default
+    integrator; "stiffened" (RK4) for continuity with the earlier runs, "elastica" (ETD4,
+    the default) beside it.
     """
-    rows = [_bench_one_n(n, reps) for n in ns]
+    rows = [_bench_one_n(n, reps, nonlinearity) for n in ns]
     base = rows[0]
     for row in rows:
         row["per_substep_vs_n1"] = row["openloop_per_substep_us"] / base["openloop_per_substep_us"]
@@ -182,14 +223,15 @@ def bench_modes(reps, ns=(1, 2, 4, 8, 12)):
 
 def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
     """ns per plant RHS evaluation of the raw compiled RK4 (no loop, no controller, no
-    recording), for the default "stiffened" model (foreshortening point sums) and the
-    quadratic "paper" model.  Uses the private kernel ``flexarm.arm.kernel.rk4_steps``; returns
-    the error text if its signature has changed."""
+    recording), for "elastica" (the default: its double integral on nq = 4 + 4n nodes),
+    "stiffened" (foreshortening point sums) and the quadratic "paper" and "linear".  Uses
+    the private kernel ``flexarm.arm.kernel.rk4_steps``; returns the error text if its
+    signature has changed."""
     from flexarm.arm import kernel as pk
 
     rows = []
     try:
-        for nl in ("stiffened", "paper", "linear"):
+        for nl in ("elastica", "stiffened", "paper", "linear"):
             for n in ns:
                 model = fa.ArmModel(n_modes=n, nonlinearity=nl)
                 arrays = fa.FlexiblePlant(model).arrays()
@@ -200,7 +242,7 @@ def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
                 work = np.empty((pk.WORK_ROWS, x.size))
                 pk.rk4_steps(0.0, x.copy(), 0.1, 1e-6, 10, *arrays, d.kernel(), d.entry_code,
                              work)
-                steps = max(200, int(2e4 / (1 + n * n * (nl == "stiffened"))))
+                steps = max(200, int(2e4 / (1 + n * n * (nl in ("stiffened", "elastica")))))
                 ts = []
                 for _ in range(reps):
                     xx = x.copy()
@@ -216,7 +258,7 @@ def bench_rhs_profile(ns=(1, 2, 4, 8, 12), reps=5):
         return {"rows": rows, "error": f"{type(e).__name__}: {e}"}
     # per model: ns per RHS divided by n must not grow from n = 2 on (15 % allowance)
     linear = {}
-    for nl in ("stiffened", "paper", "linear"):
+    for nl in ("elastica", "stiffened", "paper", "linear"):
         per_n = [r["ns_per_rhs_min"] / r["n"] for r in rows if r["nonlinearity"] == nl]
         linear[nl] = all(per_n[i + 1] <= per_n[i] * 1.15 for i in range(1, len(per_n) - 1))
     return {"rows": rows, "linear_in_n": linear}
@@ -411,12 +453,25 @@ def met(ok):
 
 def report(r):
     cl, st, mo, cli, mem = r["closed_loop"], r["step"], r["modes"], r["cli"], r["memory"]
+    cs = cl["stiffened"]
+
+    def agrees(c):
+        # the same integrator as the reference (RK4): to rounding, 1e-6 being generous;
+        # ETD4 against the reference's RK4: within the two integrators' own errors against
+        # DOP853 in this loop (ETD4 7e-7, RK4 1e-6 of peak: tests/test_integrator.py), 1e-5
+        tol = 1e-6 if c["integrator"] == "RK4" else 1e-5
+        a = c["agreement"]
+        return a["theta_J_rel_to_peak"] < tol and a["u_tip_rel_to_peak"] < tol
+
     ag = cl["agreement"]
-    agree_ok = ag["theta_J_rel_to_peak"] < 1e-6 and ag["u_tip_rel_to_peak"] < 1e-6
     tg = {
         "speedup >= 50x with agreeing results":
-            cl["speedup"] >= TARGETS["speedup_vs_reference"] and agree_ok,
-        ">= 100x real time warm": cl["real_time_factor"] >= TARGETS["real_time_factor"],
+            min(cl["speedup"], cs["speedup"]) >= TARGETS["speedup_vs_reference"]
+            and agrees(cl) and agrees(cs),
+        ">= 50x real time warm, the default model (elastica + ETD4, issue 13)":
+            cl["real_time_factor"] >= TARGETS["default_real_time_factor"],
+        ">= 100x real time warm, stiffened + RK4 (the default before issue 13)":
+            cs["real_time_factor"] >= TARGETS["real_time_factor"],
         "composite step <= 10 us median (compiled)":
             st["compiled_step_numba_loop"]["median_us"] <= TARGETS["composite_step_median_us"],
         "composite step <= 10 us median (Python-level step)":
@@ -442,8 +497,13 @@ def report(r):
          "", "## Targets", "", "| target | result | |", "|---|---|---|"]
     vals = {
         "speedup >= 50x with agreeing results":
-            f"{cl['speedup']:.0f}x, theta_J rel. diff {ag['theta_J_rel_to_peak']:.1e}",
-        ">= 100x real time warm": f"{cl['real_time_factor']:.1f}x",
+            f"{cl['speedup']:.0f}x (elastica, u_tip rel. diff {ag['u_tip_rel_to_peak']:.1e}), "
+            f"{cs['speedup']:.0f}x (stiffened, "
+            f"{cs['agreement']['u_tip_rel_to_peak']:.1e})",
+        ">= 50x real time warm, the default model (elastica + ETD4, issue 13)":
+            f"{cl['real_time_factor']:.1f}x",
+        ">= 100x real time warm, stiffened + RK4 (the default before issue 13)":
+            f"{cs['real_time_factor']:.1f}x",
         "composite step <= 10 us median (compiled)":
             f"{st['compiled_step_numba_loop']['median_us']:.3f} us",
         "composite step <= 10 us median (Python-level step)":
@@ -459,30 +519,50 @@ def report(r):
         vals["reproduce <= 8 s warm"] = f"{cli['reproduce']['warm']['wall_s']:.1f} s"
     for k, ok in tg.items():
         L.append(f"| {k} | {vals[k]} | {met(ok)} |")
-    L += ["", "## Full flexible closed loop against the reference", "", cl["case"] + ", "
-          f"initial state on the reference (dtheta_J = 4 pi, dtheta_M = N 4 pi), "
-          f"{cl['substeps']} RK4 substeps per sample (h = {TS / cl['substeps'] * 1e6:.1f} us).",
-          "",
-          "| | simulated | wall, median [min, max] | per simulated second | real-time factor |",
-          "|---|---|---|---|---|",
-          f"| flexarm (compiled loop) | {cl['simulated_s']:g} s | {fmt_t(cl['ours'])} | "
-          f"{fmt_t(cl['ours_per_simulated_s'])} | {cl['real_time_factor']:.1f}x |",
-          f"| reference (numpy RHS + RK4 in Python) | {cl['reference_simulated_s']:g} s | "
-          f"{fmt_t(cl['reference'])} | {fmt_t(cl['reference_per_simulated_s'])} | "
-          f"{cl['reference_real_time_factor']:.3f}x |", "",
-          f"Speedup (per simulated second): **{cl['speedup']:.0f}x**. The reference is slow, so it "
-          f"runs over the first {cl['reference_simulated_s']:g} s only and its time is scaled "
-          "per simulated second. Its torque comes from the same controller object's "
-          "Python-level `step(t, y)` (one call per sample; the law itself is the compiled "
-          "`control_step`), so the comparison isolates the plant integration and the loop.",
-          f"Cost per RHS evaluation: flexarm {cl['ours_ns_per_rhs_eval']:.0f} ns (includes the "
-          f"loop and the controller), reference {cl['reference_us_per_rhs_eval']:.1f} us.", "",
-          f"Agreement over the common {ag['window_s']:g} s, at the 1 kHz samples: max |theta_J "
-          f"difference| = {ag['theta_J_max_abs_diff_rad']:.2e} rad "
-          f"({ag['theta_J_rel_to_peak']:.1e} of the peak {ag['theta_J_peak_rad']:.3f} rad); "
-          f"max |u_tip difference| = {ag['u_tip_max_abs_diff_m']:.2e} m "
-          f"({ag['u_tip_rel_to_peak']:.1e} of the peak {ag['u_tip_peak_m'] * 1e3:.1f} mm); "
-          f"max |torque difference| = {ag['tau_max_abs_diff_Nm']:.1e} N m.", ""]
+    L += ["", "## Full flexible closed loop against the reference", "",
+          "The re-tuned composite, n = 2, initial state on the reference (dtheta_J = 4 pi, "
+          "dtheta_M = N 4 pi), on the default model and on the default before issue 13, "
+          "timed in alternation (one repetition of each in turn) so that their ratio is "
+          "measured under the same load. The reference integrates by RK4 at its default "
+          "step.", "",
+          "| loop | integrator | substeps | simulated | wall, median [min, max] | per "
+          "simulated second | real-time factor, median (best) |",
+          "|---|---|---|---|---|---|---|"]
+    for c in (cl, cs):
+        L.append(f"| flexarm, {c['nonlinearity']} | {c['integrator']} | {c['substeps']} | "
+                 f"{c['simulated_s']:g} s | {fmt_t(c['ours'])} | "
+                 f"{fmt_t(c['ours_per_simulated_s'])} | {c['real_time_factor']:.1f}x "
+                 f"({c['real_time_factor_best']:.0f}x) |")
+    for c in (cl, cs):
+        L.append(f"| reference (numpy RHS + RK4 in Python), {c['nonlinearity']} | RK4 | "
+                 f"{c['reference_substeps']} | {c['reference_simulated_s']:g} s | "
+                 f"{fmt_t(c['reference'])} | {fmt_t(c['reference_per_simulated_s'])} | "
+                 f"{c['reference_real_time_factor']:.3f}x |")
+    L += ["", f"The default model runs at {1 / cl['vs_stiffened']:.2f}x the speed of the "
+          f"stiffened + RK4 loop ({cl['vs_stiffened']:.2f}x its time): its RHS costs about "
+          "5x the stiffened one at n = 2, and ETD4 takes 3 substeps where RK4 takes 11. "
+          f"Speedup against the reference (per simulated second): **{cl['speedup']:.0f}x** "
+          f"(elastica), {cs['speedup']:.0f}x (stiffened). The reference is slow, so it runs "
+          "over the first "
+          f"{cl['reference_simulated_s']:g} s only and its time is scaled per simulated second. "
+          "Its torque comes from the same controller object's Python-level `step(t, y)` "
+          "(one call per sample; the law itself is the compiled `control_step`), so the "
+          "comparison isolates the plant integration and the loop.",
+          f"Cost per RHS evaluation: flexarm {cl['ours_ns_per_rhs_eval']:.0f} ns (elastica) and "
+          f"{cs['ours_ns_per_rhs_eval']:.0f} ns (stiffened), loop and controller included; "
+          f"reference {cl['reference_us_per_rhs_eval']:.1f} / "
+          f"{cs['reference_us_per_rhs_eval']:.1f} us.", ""]
+    for c in (cl, cs):
+        ag = c["agreement"]
+        L += [f"Agreement with the reference, {c['nonlinearity']}, over the common "
+              f"{ag['window_s']:g} s at the 1 kHz samples: max |theta_J "
+              f"difference| = {ag['theta_J_max_abs_diff_rad']:.2e} rad "
+              f"({ag['theta_J_rel_to_peak']:.1e} of the peak {ag['theta_J_peak_rad']:.3f} rad); "
+              f"max |u_tip difference| = {ag['u_tip_max_abs_diff_m']:.2e} m "
+              f"({ag['u_tip_rel_to_peak']:.1e} of the peak {ag['u_tip_peak_m'] * 1e3:.1f} mm); "
+              f"max |torque difference| = {ag['tau_max_abs_diff_Nm']:.1e} N m"
+              + (" (ETD4 against RK4: the two integrators' errors, both far below the "
+                 "model's)." if c["integrator"] != "RK4" else " (the same integrator)."), ""]
     ol = r["openloop_n2"]
     L += [f"Open loop (torque pulses), n = 2, {ol['simulated_s']:g} s: "
           f"{fmt_t(ol['ours'])}, {ol['real_time_factor']:.0f}x real time, "
@@ -491,41 +571,49 @@ def report(r):
           "## Cost against the number of modes", "",
           "Open loop (torque pulses from rest), flexible plant; runs of "
           + ", ".join(f"{d:g} s (n = {n})" for n, d in MODE_DURATIONS.items())
-          + ", scaled per simulated second. Substeps follow from the fastest mode "
-          f"(omega_max h <= {fa.RK4().omega_h:g}, the default).", "",
-          "| n | omega_max [rad/s] | substeps | mass points | open loop per sim. s | "
-          "per substep [us] | per substep / n [us] | per RHS [ns] |",
-          "|---|---|---|---|---|---|---|---|"]
-    for row, pn in zip(mo["rows"], mo["per_substep_us_per_mode"], strict=True):
-        L.append(f"| {row['n']} | {row['max_frequency_rad_s']:.0f} | {row['substeps']} | "
-                 f"{row['mass_points']} | {fmt_t(row['openloop_per_simulated_s'])} | "
-                 f"{row['openloop_per_substep_us']:.2f} | {pn:.2f} | "
-                 f"{row['ns_per_rhs_eval']:.0f} |")
+          + ", scaled per simulated second. Each model with its default integrator: RK4's "
+          f"substeps follow from the fastest mode (omega_max h <= {fa.RK4().omega_h:g}), "
+          "ETD4's from the fastest beam mode (omega_b h <= 0.5, at least 3). 'points' are "
+          "the stiffened model's mass points or the elastica's nodes.", "",
+          "| model | n | omega_max [rad/s] | integrator, substeps | points | open loop per "
+          "sim. s | per substep [us] | per substep / n [us] | per RHS [ns] |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for m in (r["modes_elastica"], mo):
+        for row, pn in zip(m["rows"], m["per_substep_us_per_mode"], strict=True):
+            L.append(f"| {row['nonlinearity']} | {row['n']} | "
+                     f"{row['max_frequency_rad_s']:.0f} | {row['integrator']}, "
+                     f"{row['substeps']} | {row['mass_points']} | "
+                     f"{fmt_t(row['openloop_per_simulated_s'])} | "
+                     f"{row['openloop_per_substep_us']:.2f} | {pn:.2f} | "
+                     f"{row['ns_per_rhs_eval']:.0f} |")
     prof = r["rhs_profile"]
     L += ["", "Profile: ns per RHS evaluation of the raw compiled RK4 "
           "(`flexarm.arm.kernel.rk4_steps`, "
           "no loop / controller / recording), median [min, max] of 5:", "",
-          "| n | stiffened (default) [ns] | paper (quadratic) [ns] | linear [ns] |",
-          "|---|---|---|---|"]
+          "| n | elastica (default) [ns] | stiffened [ns] | paper (quadratic) [ns] | "
+          "linear [ns] |", "|---|---|---|---|---|"]
     by = {(row["nonlinearity"], row["n"]): row for row in prof["rows"]}
     for n in sorted({row["n"] for row in prof["rows"]}):
         cells = []
-        for nl in ("stiffened", "paper", "linear"):
+        for nl in ("elastica", "stiffened", "paper", "linear"):
             row = by.get((nl, n))
             cells.append(f"{row['ns_per_rhs_median']:.0f} [{row['ns_per_rhs_min']:.0f}, "
                          f"{row['ns_per_rhs_max']:.0f}]" if row else "-")
-        L.append(f"| {n} | {cells[0]} | {cells[1]} | {cells[2]} |")
+        L.append("| " + " | ".join([str(n)] + cells) + " |")
     if "error" in prof:
         L.append(f"\nprofile stopped: {prof['error']}")
     else:
         L += ["", "Per RHS evaluation, cost / n not growing from n = 2 on (15 % allowance, "
               "min of 5): " + ", ".join(f"{k} {met(v)}" for k, v in prof["linear_in_n"].items())
-              + ". The stiffened model's kinetic energy is quartic in q (its mass-point sums "
-              "are O(n^2) points of O(n^2) work at the sizes tried, O(n^4)); the quadratic "
-              "models cost O(n^2) through C, which the fixed cost hides up to n = 12."]
+              + ". The elastica's double integral costs O(nq^2 n) = O(n^3); the stiffened "
+              "model's kinetic energy is quartic in q (its mass-point sums are O(n^2) points "
+              "of O(n^2) work at the sizes tried, O(n^4)); the quadratic models cost O(n^2) "
+              "through C, which the fixed cost hides up to n = 12."]
     py, nb = st["python_step"], st["compiled_step_numba_loop"]
     L += ["", "Linear in n after the step size: the per-substep cost divided by n must not grow "
-          f"from n = 2 on (15 % noise allowance): {met(mo['no_worse_than_linear_after_step'])}.",
+          f"from n = 2 on (15 % noise allowance): stiffened "
+          f"{met(mo['no_worse_than_linear_after_step'])}, elastica "
+          f"{met(r['modes_elastica']['no_worse_than_linear_after_step'])}.",
           "", "## Controller step latency (composite, n = 2)", "",
           "| path | median [us] | p99 [us] | min [us] | calls |", "|---|---|---|---|---|",
           f"| Python-level `step(t, y)` (perf_counter_ns per call) | {py['median_us']:.2f} | "
@@ -600,6 +688,8 @@ def main(argv=None):
     sections = [("closed_loop", lambda: bench_closed_loop(reps, 1 if a.quick else 3)),
                 ("openloop_n2", lambda: bench_openloop_n2(reps)),
                 ("modes", lambda: bench_modes(2 if a.quick else 3)),
+                ("modes_elastica", lambda: bench_modes(2 if a.quick else 3,
+                                                       nonlinearity="elastica")),
                 ("rhs_profile", bench_rhs_profile),
                 ("step", bench_step),
                 ("memory", bench_memory),
