@@ -12,7 +12,7 @@ import numpy as np
 import flexarm as fa
 from flexarm.sim import run_metrics
 
-model = fa.ArmModel(n_modes=2)                  # default "stiffened" plant
+model = fa.ArmModel(n_modes=2)                  # default "elastica" plant
 design = fa.design_flexible(model, sample_time=1e-3)
 print(f"omega_1 (motor locked) = {design.omega_1:.2f} rad/s")
 print(f"lambda = g = omega_1 / {design.separation:g} = {design.lam:.3f} rad/s, "

@@ -50,8 +50,6 @@ def test_modes_table_and_plot(tmp_path, capsys):
     ("[controller]\ntype = 'openloop'\ntorque_file = 'missing.csv'\n", "controller.torque_file"),
     ("[arm]\ndensity = nan\n", "arm.density"),
     ("[simulation]\nintegrator = 'euler'\n", "simulation.integrator"),
-    ("[model]\nnonlinearity = 'paper'\n[simulation]\nintegrator = 'etd4'\n",
-     "simulation.integrator"),
     ("[simulation]\nplant = 'rigid'\nintegrator = 'etd4'\n", "simulation.integrator"),
 ])
 def test_bad_config_one_line_error(tmp_path, text, key):

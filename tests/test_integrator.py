@@ -24,9 +24,10 @@ Measured (Table I, two modes, gear mode 5234 rad/s):
   paper-amplitude case has 1.4e-5 (flexarm.sim.integrator).
 
 ETD4 (issue 13; "elastica", the default, and "linear"): the linear part, gear spring
-included, integrated exactly, at 3 substeps per ms for n = 2..4.  Measured on "elastica",
-n = 2: the paper-amplitude open loop 2.6e-8 / 8.2e-8 of peak over 0.6 s, the re-tuned
-composite 9.8e-8 / 6.9e-7 over 0.5 s; on "linear" it is the exact ZOH flow.
+included, on the mass matrix frozen at each sample, integrated exactly, at 3 substeps per
+ms for n = 2..4.  Measured on "elastica", n = 2: the paper-amplitude open loop
+6.2e-10 / 1.1e-9 of peak over 0.6 s, the re-tuned composite 1.7e-9 / 8.2e-9 over 0.5 s;
+on "linear" it is the exact ZOH flow.
 """
 
 from __future__ import annotations
@@ -218,11 +219,10 @@ def _errors_of(model, res, X):
 
 def test_etd4_against_dop853_paper_amplitude(paper_amplitude_case):
     """ETD4 at its default rule (3 substeps per 1 ms at n = 2, where RK4 takes 11) on
-    the paper-amplitude open loop: within 1e-6 of peak on theta_J and u_tip (measured
-    2.6e-8 / 8.2e-8; 5.5e-7 of peak tip deflection over the whole 1.5 s), two orders
-    below the model's own error against the exact beam (1e-4, docs/fidelity.md).  Twice
-    the substeps cut the error by 30 (measured; fourth order or better), so it is ETD4's
-    and not the reference's."""
+    the paper-amplitude open loop: within 1e-7 of peak on theta_J and u_tip (measured
+    6.2e-10 / 1.1e-9), far below the model's own error against the exact beam (1e-4,
+    docs/fidelity.md).  Twice the substeps cut the error by 13 (measured; fourth order:
+    16), so it is ETD4's and not the reference's."""
     ctrl, X, torques, plant = paper_amplitude_case
     res = _run_etd(ctrl, 0.6, plant)
     assert res.substeps == 3
@@ -231,7 +231,7 @@ def test_etd4_against_dop853_paper_amplitude(paper_amplitude_case):
     e_th, e_u = _errors_of(ELASTICA, res, X)
     e_th2, e_u2 = _errors_of(ELASTICA, _run_etd(ctrl, 0.6, plant, min_substeps=6), X)
     assert e_th < 1e-6 and e_u < 1e-6, (e_th, e_u)
-    assert e_th / e_th2 > 10 and e_u / e_u2 > 10, (e_th / e_th2, e_u / e_u2)
+    assert e_th / e_th2 > 8 and e_u / e_u2 > 8, (e_th / e_th2, e_u / e_u2)
 
 
 @pytest.fixture(scope="module")
@@ -251,15 +251,16 @@ def elastica_composite_case():
 
 
 def test_etd4_against_dop853_closed_loop(elastica_composite_case):
-    """ETD4 at its default rule in the re-tuned closed loop on "elastica": within 1e-5 of
-    peak (measured 9.8e-8 / 6.9e-7 on theta_J / u_tip over 0.5 s; the prototype measured
-    7e-7 over 2 s).  The torques differ by up to 6e-4 of their peak: the fuzzy law's
-    sgn(s) switches a sample earlier or later where s is near zero."""
+    """ETD4 at its default rule in the re-tuned closed loop on "elastica": within 1e-6 of
+    peak (measured 1.7e-9 / 8.2e-9 on theta_J / u_tip over 0.5 s); the torques follow the
+    reference loop's to 1e-4 of their peak (measured 1e-5; the fuzzy law's sgn(s) makes
+    them the most sensitive signal)."""
     ctrl, X, torques, plant, x0 = elastica_composite_case
     res = simulate(plant, ctrl, 0.5, x0=x0, recorder=Recorder(1.0 / ctrl.sample_time))
     assert res.success and res.substeps == 3, res.message
     e_th, e_u = _errors_of(ELASTICA, res, X)
-    assert e_th < 1e-5 and e_u < 1e-5, (e_th, e_u)
+    assert e_th < 1e-6 and e_u < 1e-6, (e_th, e_u)
+    assert np.abs(res.tau[:-1] - torques).max() < 1e-4 * np.abs(torques).max()
 
 
 def test_etd4_is_the_exact_flow_of_the_linear_model():
@@ -300,9 +301,9 @@ def test_etd4_substep_rule():
 
 def test_default_integrator_and_refusals():
     """ETD4 is the default for the flexible "elastica" and "linear" plants, RK4 for the
-    others and for the rigid plant; ETD4 is refused, in one line that says why, for
-    "paper" and "stiffened_second_order" (their gear mode moves far from the rest
-    linearisation) and for the rigid plant."""
+    others and for the rigid plant (whose results stay those of before issue 13).  ETD4
+    is refused, in one line that says why, for the rigid plant only: it has no stiff
+    linear part."""
     from flexarm import ConfigError, RigidPlant
     from flexarm.sim import default_integrator
 
@@ -311,13 +312,64 @@ def test_default_integrator_and_refusals():
         model = ArmModel(n_modes=2, nonlinearity=nl)
         assert isinstance(default_integrator(FlexiblePlant(model)), kind), nl
         assert isinstance(default_integrator(RigidPlant(model)), RK4)
-    ctrl = OpenLoop([0.0], [0.0], MODEL, sample_time=1e-3)
-    for plant in (PLANT, FlexiblePlant(ArmModel(n_modes=2,
-                                                nonlinearity="stiffened_second_order")),
-                  RigidPlant(ELASTICA)):
-        with pytest.raises(ConfigError) as err:
-            simulate(plant, ctrl, 0.01, integrator=ETD4())
-        msg = str(err.value)
-        assert "\n" not in msg and 'integrator = "etd4"' in msg and '"rk4"' in msg
-    assert "gear mode" in str(pytest.raises(ConfigError, simulate, PLANT, ctrl, 0.01,
-                                            integrator=ETD4()).value)
+    ctrl = OpenLoop([0.0], [0.0], ELASTICA, sample_time=1e-3)
+    with pytest.raises(ConfigError) as err:
+        simulate(RigidPlant(ELASTICA), ctrl, 0.01, integrator=ETD4())
+    msg = str(err.value)
+    assert "\n" not in msg and 'integrator = "etd4"' in msg and '"rk4"' in msg
+    assert "no stiff linear part" in msg
+
+
+def test_etd4_on_the_other_models(open_loop_case):
+    """ETD4 also integrates "paper", whose gear mode slides from 5,234 to about 500 rad/s
+    as I_0 + q^T M_u q grows with the deflection (A frozen at each sample follows it; at
+    rest it diverged, the prototype's finding), and "stiffened".  On the open-loop
+    profile, 3 substeps against DOP853: within 1e-6 of peak (measured 1.3e-9 for "paper",
+    1.2e-10 for "stiffened"; at the paper's amplitude "paper" has 1.6e-8)."""
+    ctrl, X, torques, plant = open_loop_case
+    res = _run_etd(ctrl, 1.0, plant)
+    e_th, e_u = _errors(res, X)
+    assert e_th < 1e-6 and e_u < 1e-6, (e_th, e_u)
+
+
+@pytest.mark.parametrize("nl", ["elastica", "stiffened", "linear"])
+def test_etd4_frozen_matrices_are_the_exponentials(nl):
+    """The kernel's ETDRK4 matrices (the power series of flexarm.arm.kernel.etd_freeze,
+    from the factor of M(q) its RHS leaves behind) equal scipy's augmented-matrix
+    exponentials (flexarm.sim.integrator.etd_matrices) of A = [[0, I], [-M(q)^-1 K, 0]]
+    at a deflected, moving state, payload inertia and damping on, for 3, 7 and 1 substeps
+    per 1 ms (omega_max h up to 10 at n = 4): each matrix to 1e-10 of its largest entry
+    (measured <= 2e-11)."""
+    from flexarm.sim.integrator import etd_matrices, frozen_matrix
+
+    params = MODEL.params.replace(modal_damping=0.01, joint_damping=0.05, tip_inertia=2e-4)
+    for n in (2, 4):
+        model = ArmModel(params, n, nl)
+        arrays = FlexiblePlant(model).arrays()
+        x = model.rest_state()
+        x[2], x[n + 3] = 0.2 / model.modes.tip[0], 3.0
+        ns = x.size
+        for h in (1e-3 / 3, 1e-3 / 7, 1e-3):
+            etd = np.zeros((7, ns, ns))
+            pk.steps(0.0, x.copy(), 0.0, h, 1, False, ETD4.method, *arrays, np.zeros(5), 0,
+                     etd, np.empty((pk.WORK_ROWS, ns)), np.empty((4, ns // 2)))
+            ref = etd_matrices(frozen_matrix(model, x), h)
+            for e in range(7):
+                assert np.abs(etd[e] - ref[e]).max() <= 1e-10 * np.abs(ref[e]).max(), (n, h, e)
+
+
+def test_etd4_holds_the_energy_of_a_released_beam():
+    """Undamped "elastica", n = 2, released at rest from 20 cm of tip deflection with the
+    gear relaxed, so that the gear mode rings (about 1 % of the energy) while the beam
+    swings through 29 % of L: over 10 s ETD4 (3 substeps) holds T + V to 1e-3 (measured
+    9.5e-5; RK4 loses the ringing gear mode's 7e-3 and then holds).  With the linear part
+    frozen at rest instead of at each sample, ETD4 gained 83 % here: the inertia's change
+    with the shape multiplied the gear spring's force in the explicit remainder
+    (flexarm.sim.integrator)."""
+    x0 = ELASTICA.rest_state()
+    x0[2] = 0.2 / ELASTICA.modes.tip[0]
+    ctrl = OpenLoop([0.0], [0.0], ELASTICA)
+    res = simulate(FlexiblePlant(ELASTICA), ctrl, 10.0, x0=x0, recorder=Recorder(100))
+    assert res.success and res.substeps == 3
+    E = np.array([ELASTICA.energy(y) for y in res.y])
+    assert np.abs(E / E[0] - 1.0).max() < 1e-3

@@ -496,10 +496,15 @@ def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
 # test instead.
 #
 # ``work`` is (6, ns): rows 0-3 the RHS at the four stages (RK4's k1..k4), row 4 the stage
-# point, row 5 ETDRK4's first stage point a.  ETDRK4 (x' = A x + N(x, t), A the
-# linearisation at rest; ``etd`` the (7, ns, ns) array of
-# flexarm.sim.integrator.etd_matrices) keeps N at the four stage points in ``nw`` (4, nd):
-# its top half is identically zero (A's top rows are [0 I], the rates), so only the bottom
+# point, row 5 ETDRK4's first stage point a.  ETDRK4: x' = A x + N(x, t) with
+# A = [[0, I], [-M(q_0)^-1 K, 0]], the gear spring and the beam's stiffness on the mass
+# matrix frozen at the start of each call (each sample in the loops; etd_freeze fills
+# ``etd``, (7, ns, ns), from the factor of M(q_0) that the first RHS evaluation leaves in
+# wk).  Frozen at rest instead, the inertia's change with the shape multiplies the stiff
+# gear force in N, and with the undamped gear mode excited at large deflection ETDRK4 grew
+# the energy without bound (a beam released from 20 cm: +83 % in 10 s at 3 substeps;
+# frozen per sample: 9.5e-5).  N is kept at the four stage points in ``nw`` (4, nd): its
+# top half is identically zero (A's top rows are [0 I], the rates), so only the bottom
 # half, nd = n + 2 values per stage, is stored and multiplied: about 3 ns^2 + 6 ns nd
 # multiply-adds per step besides the four RHS evaluations (400 at n = 2).
 METHOD_RK4, METHOD_ETD4 = 0, 1
@@ -530,6 +535,152 @@ def _rk4_finish(hstep, x, work, nd):
     """x += h/6 (k1 + 2 k2 + 2 k3 + k4)."""
     for i in range(2 * nd):
         x[i] += hstep / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
+
+
+@njit(cache=True, error_model="numpy")
+def etd_freeze(kind, x, hstep, sp, h, w2, C, wk, etd, nd):
+    r"""The ETDRK4 matrices of A = [[0, I], [-S, 0]], S = M(q)^-1 K, at the state x, into
+    ``etd``: A, e^{Ah}, e^{Ah/2}, (h/2) phi_1(Ah/2), h (phi_1 - 3 phi_2 + 4 phi_3),
+    h (phi_2 - 2 phi_3), h (4 phi_3 - phi_2) (flexarm.sim.integrator.etd_matrices is the
+    scipy reference they are tested against).
+
+    M(q)^-1 comes from the factor of the link block that the RHS at x left in wk
+    (``"stiffened"``, ``"elastica"``: L L^T with the reciprocals of L's diagonal on the
+    diagonal) or from the quadratic models' [[I0 + q^T C q, h^T], [h, I]] by its Schur
+    complement; the motor row is K's over J_M.  Since A^2 = -blockdiag(S, S), every
+    phi_p(Ah) = sum_k (Ah)^k / (k + p)! is [[C_p, h D_p], [T D_p / h, C_p]] with
+    T = -S h^2, C_p = sum_j T^j / (2j + p)!, D_p = sum_j T^j / (2j + 1 + p)!: power series
+    of the nd x nd matrix T, whose spectral radius is (omega_max h)^2, about 3 at the
+    default steps; summed until the terms fall below 1e-17 of the sums.  The damping is
+    left in N (its rates times h are 0.06 or less for Table I's ranges).
+    """
+    m = nd - 1
+    n = nd - 2
+    ns = 2 * nd
+    N = sp[SP_N]
+    K = sp[SP_K]
+    # Minv = M_link(q)^-1, column by column
+    Minv = np.empty((m, m))
+    b = np.empty(m)
+    for c in range(m):
+        for i in range(m):
+            b[i] = 0.0
+        b[c] = 1.0
+        if kind == KIND_QUADRATIC:
+            m11 = sp[SP_I0]
+            for i in range(n):
+                cq = 0.0
+                for j in range(n):
+                    cq += C[i, j] * x[2 + j]
+                m11 += x[2 + i] * cq
+            hb = 0.0
+            for i in range(n):
+                hb += h[i] * b[1 + i]
+            y0 = (b[0] - hb) / (m11 - sp[SP_HH])
+            Minv[0, c] = y0
+            for i in range(n):
+                Minv[1 + i, c] = b[1 + i] - h[i] * y0
+        else:
+            for i in range(m):  # L y = b
+                a = b[i]
+                for k in range(i):
+                    a -= wk[i * m + k] * b[k]
+                b[i] = a * wk[i * m + i]
+            for i in range(m - 1, -1, -1):  # L^T z = y
+                a = b[i]
+                for k in range(i + 1, m):
+                    a -= wk[k * m + i] * b[k]
+                b[i] = a * wk[i * m + i]
+            for i in range(m):
+                Minv[i, c] = b[i]
+    # T = -S h^2: the motor row, then M_link^-1 times K's link rows
+    T = np.zeros((nd, nd))
+    h2 = hstep * hstep
+    T[0, 0] = -h2 * K / (N * N) / sp[SP_JM]
+    T[0, 1] = h2 * K / N / sp[SP_JM]
+    for i in range(m):
+        T[1 + i, 0] = h2 * K / N * Minv[i, 0]
+        T[1 + i, 1] = -h2 * K * Minv[i, 0]
+        for j in range(n):
+            T[1 + i, 2 + j] = -h2 * w2[j] * Minv[i, 1 + j]
+    # the series: CD[r] for r = 0..4 the coefficients 1/(2j + r)! of T^j at h, and
+    # CH[r] for r = 0..2 the same at h/2 (T/4)
+    CD = np.zeros((5, nd, nd))
+    CH = np.zeros((3, nd, nd))
+    Pw = np.zeros((nd, nd))   # T^j
+    Pn = np.empty((nd, nd))
+    for i in range(nd):
+        Pw[i, i] = 1.0
+    fact = np.empty(5)        # 1 / (2j + r)!
+    fact[0] = 1.0
+    for r in range(1, 5):
+        fact[r] = fact[r - 1] / r
+    quarter = 1.0             # 4^-j
+    for jj in range(200):
+        big = 0.0
+        for i in range(nd):
+            for k in range(nd):
+                pw = Pw[i, k]
+                big = max(big, abs(pw))
+                for r in range(5):
+                    CD[r, i, k] += fact[r] * pw
+                for r in range(3):
+                    CH[r, i, k] += fact[r] * quarter * pw
+        if jj > 3 and big * fact[0] < 1e-17:
+            break
+        # the next power, and 1/(2(j+1) + r)! = 1/(2j + r)! / ((2j + r + 1)(2j + r + 2))
+        for i in range(nd):
+            for k in range(nd):
+                a = 0.0
+                for l in range(nd):
+                    a += Pw[i, l] * T[l, k]
+                Pn[i, k] = a
+        for i in range(nd):
+            for k in range(nd):
+                Pw[i, k] = Pn[i, k]
+        for r in range(5):
+            fact[r] /= (2 * jj + r + 1) * (2 * jj + r + 2)
+        quarter *= 0.25
+    # TD[r] = T CD[r] (r = 1..4) and TH[r] = (T/4) CH[r] (r = 1, 2): the bottom-left blocks
+    TD = np.zeros((5, nd, nd))
+    TH = np.zeros((3, nd, nd))
+    for i in range(nd):
+        for k in range(nd):
+            for l in range(nd):
+                t = T[i, l]
+                for r in range(1, 5):
+                    TD[r, i, k] += t * CD[r, l, k]
+                for r in range(1, 3):
+                    TH[r, i, k] += 0.25 * t * CH[r, l, k]
+    # phi_p(Ah) = [[C_p, h D_p], [T D_p / h, C_p]] with C_p = CD[p], D_p = CD[p + 1]; at h/2
+    # the same with CH, T/4 and h/2
+    hh = 0.5 * hstep
+    for i in range(ns):
+        for k in range(ns):
+            etd[EX_A, i, k] = 0.0
+    for i in range(nd):
+        etd[EX_A, i, nd + i] = 1.0
+        for k in range(nd):
+            etd[EX_A, nd + i, k] = T[i, k] / h2
+            # E = phi_0(Ah), E2 = phi_0(Ah/2), P = (h/2) phi_1(Ah/2)
+            etd[EX_E, i, k] = etd[EX_E, nd + i, nd + k] = CD[0, i, k]
+            etd[EX_E, i, nd + k] = hstep * CD[1, i, k]
+            etd[EX_E, nd + i, k] = TD[1, i, k] / hstep
+            etd[EX_E2, i, k] = etd[EX_E2, nd + i, nd + k] = CH[0, i, k]
+            etd[EX_E2, i, nd + k] = hh * CH[1, i, k]
+            etd[EX_E2, nd + i, k] = TH[1, i, k] / hh
+            etd[EX_P, i, k] = etd[EX_P, nd + i, nd + k] = hh * CH[1, i, k]
+            etd[EX_P, i, nd + k] = hh * hh * CH[2, i, k]
+            etd[EX_P, nd + i, k] = TH[2, i, k]
+            # F1 = h (phi_1 - 3 phi_2 + 4 phi_3), F2 = h (phi_2 - 2 phi_3),
+            # F3 = h (4 phi_3 - phi_2)
+            for e, w1, w2_, w3 in ((EX_F1, 1.0, -3.0, 4.0), (EX_F2, 0.0, 1.0, -2.0),
+                                   (EX_F3, 0.0, -1.0, 4.0)):
+                cp = w1 * CD[1, i, k] + w2_ * CD[2, i, k] + w3 * CD[3, i, k]
+                etd[e, i, k] = etd[e, nd + i, nd + k] = hstep * cp
+                etd[e, i, nd + k] = h2 * (w1 * CD[2, i, k] + w2_ * CD[3, i, k]
+                                         + w3 * CD[4, i, k])
+                etd[e, nd + i, k] = w1 * TD[2, i, k] + w2_ * TD[3, i, k] + w3 * TD[4, i, k]
 
 
 @njit(cache=True, error_model="numpy")
@@ -601,6 +752,8 @@ def steps_stiffened(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
             if s == nsteps:
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
+                if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
+                    etd_freeze(KIND_STIFFENED, x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
             if etd_on:
@@ -629,6 +782,8 @@ def steps_elastica(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C
             if s == nsteps:
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
+                if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
+                    etd_freeze(KIND_ELASTICA, x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
             if etd_on:
@@ -657,6 +812,8 @@ def steps_quadratic(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
             if s == nsteps:
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
+                if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
+                    etd_freeze(KIND_QUADRATIC, x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
             if etd_on:

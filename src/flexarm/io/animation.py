@@ -1,7 +1,8 @@
 """Animation of one run: the arm in the plane, frame by frame, written as GIF or MP4.
 
 The drawing is the model's own geometry: the beam is :meth:`ArmModel.beam_position`
-(deflection and, for the stiffened models, foreshortening) and ends exactly at
+(the link model's kinematics: the elastica's exact integral of its tangent, or the
+deflection and, for the stiffened models, foreshortening) and ends exactly at
 :meth:`ArmModel.tip_position`.  The recorded states are interpolated linearly to the frame
 times.  The model is an argument: this module reads no settings and builds nothing
 (rebuilding the model from a run's ``settings.toml`` is the caller's job, above this layer).

@@ -16,10 +16,17 @@ continuous-time fast feedback at Ts = 0.2 ms.  Halving omega_h cuts the error by
 
 **ETD4** (:class:`ETD4`): the exponential fourth-order Runge-Kutta method of Cox and
 Matthews (ETDRK4, J. Comput. Phys. 176 (2002) 430-455).  Write the plant as
-:math:`\dot x = Ax + N(x, t)`, A its linearisation at rest (gear spring, beam modes and
-damping; the same A for every option, all of which linearise to the ``"linear"`` model
-there) and N the rest, the held torque and the disturbance included.  With
-:math:`\varphi_k` the phi-functions of :math:`Ah`, one step is
+:math:`\dot x = Ax + N(x, t)` with
+
+.. math::
+
+    A = \begin{pmatrix} 0 & I \\ -M(q_0)^{-1}K & 0 \end{pmatrix},
+
+the gear spring and the beam's stiffness K on the mass matrix frozen at the state q_0 at
+the start of each sample (at rest, the undamped linearisation of every option there), and
+N the rest: the change of the inertia along the sample, the velocity forces, the
+damping, the held torque and the disturbance.  With :math:`\varphi_k` the phi-functions
+of :math:`Ah`, one step is
 
 .. math::
 
@@ -31,33 +38,51 @@ there) and N the rest, the held torque and the disturbance included.  With
           + 2(\varphi_2 - 2\varphi_3)(N_a + N_b) + (4\varphi_3 - \varphi_2)N_c],
 
 four evaluations of the RHS, classical order 4, and the linear part integrated exactly:
-the step no longer depends on the gear mode.  Only the nonlinear remainder is
-approximated.  For ``"elastica"`` that remainder is mild: its bending energy is exactly
-quadratic, so every elastic force is in A, and N is only the change of the inertia with
-the shape and the velocity forces (along the paper-amplitude case the frozen
-gear-mode frequency moves by 443 rad/s at n = 2, h times that 0.15).  For ``"linear"``
-N is the torque alone and ETD4 is the exact zero-order-hold flow.
+the step no longer depends on the gear mode.  Only the remainder is approximated.  For
+``"elastica"`` it is mild: its bending energy is exactly quadratic, so every elastic
+force is in A, and N is the change of the inertia along one sample, the velocity forces
+and the damping.  The matrices (``flexarm.arm.kernel.etd_freeze``) are power series of
+the (n+2)-square M(q_0)^-1 K, 1.3 us per sample at n = 2; the closed loop then runs at
+0.55x the speed of the stiffened RK4 loop.  For ``"linear"`` without damping N is the
+torque alone and ETD4 is the exact zero-order-hold flow.
 
-Its substep rule: h <= Ts / 3 and omega_b h <= ``omega_h`` (0.5), omega_b the fastest
-clamped-beam frequency (``modes.omega.max()``), i.e. ``max(3, ceil(Ts omega_b / 0.5))``
-substeps: 3 for n = 2..4, 5 at n = 5, 7 at n = 6 (RK4: 11 to 27).  The first bound is the
-convergence at n = 2..5 (h = Ts/2 leaves 2.3e-5 of peak at n = 3); the second is the
-explicit treatment of the part of N that oscillates at the top beam mode (without it,
-n = 6 at 3 substeps has 2e-5).  Against DOP853 it is within 5e-6 of peak on the
-paper-amplitude open loops (n = 2..6) and the composite and stiff-LQR closed loops
-(n = 2..5), two orders below the model's own error against the exact beam.
+Why A is frozen per sample, and not once at rest (the prototype's form, issue 13's
+first design): at rest, the inertia's change with the shape was left in N, multiplying
+the stiff gear force there.  Where the undamped gear mode rings at large deflection the
+energy then grew without bound: a beam released at rest from 20 cm of tip deflection
+(29 % of L) gained 83 % of its energy in 10 s at 3 substeps, and one also turning at
+2 rad/s diverged within 6 s.  Frozen per sample, the first holds its energy to 1e-4 over
+10 s (9.5e-5).  What remains, in that extreme case only (gear mode excited to about 2 mrad, i.e.
++-10 rad/s of hub rate at 833 Hz, undamped, the beam at 20-30 cm and the hub turning):
+the energy grows by 4 % (20 cm) and 20 % (30 cm) over 20 s at 3 substeps, and by 5e-4 and
+1.3e-3 at 6 substeps (``ETD4(min_substeps=6)``), where RK4 loses 1 % (the gear mode's
+share) and then holds.  The velocity forces of that fast hub rate are the likely source;
+freezing per substep did not remove it.  Use RK4, or 6 substeps, for long free-vibration
+runs of the undamped arm started far from equilibrium with the gear not preloaded.
 
-ETD4 is the default for ``"elastica"`` and ``"linear"`` (:func:`default_integrator`).
-For ``"stiffened"`` it is accurate at n = 2 (3 substeps, 8e-6 of peak) but not beyond:
-its quartic bending energy is a stiff force outside A (4e-4 at n = 4).  For ``"paper"``
-and ``"stiffened_second_order"`` it is refused (:data:`ETD4_UNSUITED`).
+Its substep rule, the prototype's: h <= Ts / 3 and omega_b h <= ``omega_h`` (0.5),
+omega_b the fastest clamped-beam frequency (``modes.omega.max()``), i.e.
+``max(3, ceil(Ts omega_b / 0.5))`` substeps: 3 for n = 2..4, 5 at n = 5, 7 at n = 6 (RK4:
+11 to 27).  The prototype set the first bound on the rest-frozen form (h = Ts/2 left
+2.3e-5 of peak at n = 3) and the second for the part of N that oscillates at the top
+beam mode (without it, n = 6 at 3 substeps had 2e-5).  With A frozen per sample, against
+DOP853 (rtol 1e-10, ``tests/test_integrator.py``) at the rule: at most 2.3e-8 of peak on
+the two paper-amplitude open loops for n = 2..6, 1.5e-9 on the 2 s "bang-bang small"
+(RK4 3.7e-5), 8e-9 in the re-tuned composite closed loop.
+
+ETD4 is the default for ``"elastica"`` and ``"linear"`` (:func:`default_integrator`);
+RK4 stays the default of the other options, whose results are then those of before
+issue 13.  ETD4 integrates them too: ``"stiffened"`` to 1.3e-8 (n = 2) and 1.4e-6
+(n = 4) on the larger paper-amplitude case, ``"paper"`` to 1.6e-8 at the paper's
+amplitude (the rest-frozen form diverged there: its gear mode slides from 5,234 to about
+500 rad/s as I_0 + q^T M_u q grows, which the frozen A now follows).  It is refused for
+the rigid plant only, which has no stiff linear part.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import scipy.linalg
@@ -71,15 +96,15 @@ __all__ = ["RK4", "ETD4", "INTEGRATORS", "ETD4_UNSUITED", "etd_matrices",
 #: the ``[simulation] integrator`` options
 INTEGRATORS = ("etd4", "rk4")
 
-#: the options whose exponential integration on the rest linearisation is the default
+#: the options whose default integrator is ETD4 (the others keep RK4, and their results)
 ETD4_DEFAULT_FOR = ("elastica", "linear")
 
-#: the options ETD4 cannot integrate, and why (the one-line error says it)
-ETD4_UNSUITED = {
-    nl: ("its hub inertia I_0 + q^T C q changes so much with the deflection that the gear "
-         "mode moves from 5,234 to about 500 rad/s, far from the rest linearisation ETD4 "
-         "integrates exactly, and the run diverges")
-    for nl in ("paper", "stiffened_second_order")}
+#: the options ETD4 cannot integrate, and why (the one-line error says it).  None now:
+#: with A frozen at rest (the prototype's form) "paper" and "stiffened_second_order"
+#: diverged, their gear mode sliding from 5,234 to about 500 rad/s as I_0 + q^T C q grows;
+#: frozen at each sample, A follows it (1.5e-8 of peak against DOP853 for "paper" at the
+#: paper's amplitude, n = 2), so they are integrated like the others.
+ETD4_UNSUITED: dict[str, str] = {}
 
 
 @dataclass(frozen=True)
@@ -119,7 +144,7 @@ class RK4:
 
 @dataclass(frozen=True)
 class ETD4:
-    """ETDRK4 on the plant's linearisation at rest (module docstring).
+    """ETDRK4 with the linear part frozen at each sample (module docstring).
 
     ``omega_h``: the largest omega_b * h allowed, omega_b the fastest clamped-beam
     frequency (the gear mode, integrated exactly, sets nothing); ``min_substeps``: at
@@ -153,10 +178,10 @@ class ETD4:
                    math.ceil(sample_time * omega_b / self.omega_h - 1e-9))
 
     def matrices(self, plant, hstep: float) -> np.ndarray:
-        """The (7, ns, ns) array of :func:`etd_matrices` for the plant at rest (a fresh
-        copy of a cached one)."""
-        m = plant.model
-        return _rest_etd(m.params, m.n_modes, float(hstep)).copy()
+        """Scratch for the (7, ns, ns) matrices of :func:`etd_matrices`, which the kernel
+        fills from the frozen mass matrix at each sample (``arm.kernel.etd_freeze``)."""
+        ns = plant.state_size
+        return np.zeros((7, ns, ns))
 
 
 def check_etd4(nonlinearity: str, rigid: bool = False) -> None:
@@ -171,29 +196,17 @@ def check_etd4(nonlinearity: str, rigid: bool = False) -> None:
                           f'{ETD4_UNSUITED[nonlinearity]}; use "rk4"')
 
 
-def rest_matrix(model) -> np.ndarray:
-    """A = d(dx/dt)/dx at rest, [[0, I], [-M0^-1 K, -M0^-1 D]] with M0 the mass matrix
-    at q = 0, K the stiffness and D the damping matrix: the linearisation of every option
-    about rest (their nonlinear terms are of second order or higher in (q, dq)), the top
-    rows exactly [0 I], so that the remainder N = f - A x has a zero top half."""
+def frozen_matrix(model, x=None) -> np.ndarray:
+    """ETD4's linear part at the state x (default rest): [[0, I], [-M(q)^-1 K, 0]], M(q)
+    the model's mass matrix, K its stiffness matrix; the top rows exactly [0 I], so that
+    the remainder N = f - A x has a zero top half.  The readable reference of what the
+    kernel freezes at each sample (``flexarm.arm.kernel.etd_freeze``)."""
+    x = model.rest_state() if x is None else np.asarray(x, float)
     nd = model.n_modes + 2
-    M0 = model.mass_matrix(model.rest_state())
     A = np.zeros((2 * nd, 2 * nd))
     A[:nd, nd:] = np.eye(nd)
-    A[nd:, :nd] = -np.linalg.solve(M0, model.stiffness_matrix())
-    A[nd:, nd:] = -np.linalg.solve(M0, model.damping_matrix())
+    A[nd:, :nd] = -np.linalg.solve(model.mass_matrix(x), model.stiffness_matrix())
     return A
-
-
-@lru_cache(maxsize=64)
-def _rest_etd(params, n_modes: int, hstep: float) -> np.ndarray:
-    """etd_matrices at rest, cached: the rest linearisation is the same for every option
-    (that of ``"linear"``, taken here), and the two matrix exponentials cost 0.1 ms alone
-    but 20 ms and more on a loaded machine when BLAS threads contend, which a short
-    simulation would feel."""
-    from ..arm import ArmModel
-
-    return etd_matrices(rest_matrix(ArmModel(params, n_modes, "linear")), hstep)
 
 
 def etd_matrices(A: np.ndarray, hstep: float) -> np.ndarray:

@@ -76,8 +76,9 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
                 out_x, out_tau, out_ref, out_z, x_last):
     """Run ``n_samples`` controller periods; record every ``rec_sub`` substeps.
 
-    The plant is integrated between samples by RK4 (``method`` 0) or ETDRK4 (1, with the
-    matrices ``etd`` of :func:`flexarm.sim.integrator.etd_matrices` for the substep).
+    The plant is integrated between samples by RK4 (``method`` 0) or ETDRK4 (1; ``etd``,
+    (7, ns, ns), is the scratch its stepper fills with the matrices of the linear part
+    frozen at each sample, :func:`flexarm.arm.kernel.etd_freeze`).
 
     Per sample: measure (the ideal full state when ``codes`` is empty, else the rig's
     channels), control (:func:`flexarm.control.kernel.block_step`), hold the torque (one
