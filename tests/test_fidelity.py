@@ -243,8 +243,8 @@ def test_default_model_within_issue13_criterion_at_paper_amplitude(runs, paper_o
     """Issue 13: at the paper's amplitude (hub from rest onto 2 sin(2 pi t), 182 mm at the
     tip, 26 % of L, and 12.2 rad/s), the default model ("elastica" with its default
     integrator, ETD4) within 0.2 % of peak tip deflection and 0.05 % of peak hub angle of
-    the exact beam over 1.5 s, for n = 2..6.  Measured (n = 2..6): u_tip 0.011, 8.2e-4,
-    4.2e-4, 6.8e-5, 0.001 %; theta_J 8.1e-4, 1.3e-4, 7.3e-5, 1.1e-5, 1.9e-4 %.  The
+    the exact beam over 1.5 s, for n = 2..6.  Measured (n = 2..6): u_tip 0.011, 9.6e-4,
+    3.0e-4, 7.8e-5, 0.001 %; theta_J 8.1e-4, 1.0e-4, 2.6e-5, 8.8e-6, 1.9e-4 %.  The
     previous default "stiffened" is off by 1.65 % / 0.13 %, "linear" by 8.8 % / 0.66 %
     (docs/fidelity.md, table 6)."""
     o = paper_oracle
@@ -271,7 +271,7 @@ def test_default_model_within_0p2_percent_on_the_small_cases(runs, case, n):
     """Issue 6's criterion, and issue 13's "the small cases stay as good as today or
     better", for the default "elastica": within 0.2 % of peak tip deflection, and no
     worse than "stiffened" (the previous default) on the tip deflection.  Measured
-    (n = 2 / 4 / 6): bang-bang 0.006 / 7e-4 / 5e-4 %, sine 0.010 / 3e-4 / 2e-4 %
+    (n = 2 / 4 / 6): bang-bang 0.005 / 8e-4 / 5e-4 %, sine 0.010 / 3e-4 / 2e-4 %
     ("stiffened": 0.010 / 0.010 / 0.010 and 0.064 / 0.071 / 0.071 %).  On the two smallest
     cases of docs/fidelity.md (not asserted here) "elastica" is slightly worse than
     "stiffened" at n = 2: 0.007 against 0.004 % and 0.0011 against 0.00086 % (by DOP853

@@ -167,8 +167,8 @@ class ETD4:
                               "allowed 1 to 100000")
 
     def check(self, plant) -> None:
-        """ConfigError where ETD4 cannot integrate the plant (the rigid plant, ``"paper"``,
-        ``"stiffened_second_order"``)."""
+        """ConfigError where ETD4 cannot integrate the plant: the rigid plant (and any
+        option of :data:`ETD4_UNSUITED`, none at present)."""
         check_etd4(plant.model.nonlinearity, plant.rigid)
 
     def substeps(self, plant, sample_time: float) -> int:
