@@ -338,8 +338,9 @@ def test_etd4_frozen_matrices_are_the_exponentials(nl):
     from the factor of M(q) its RHS leaves behind) equal scipy's augmented-matrix
     exponentials (flexarm.sim.integrator.etd_matrices) of A = [[0, I], [-M(q)^-1 K, 0]]
     at a deflected, moving state, payload inertia and damping on, for 3, 7 and 1 substeps
-    per 1 ms (omega_max h up to 10 at n = 4): each matrix to 1e-10 of its largest entry
-    (measured <= 2e-11)."""
+    per 1 ms (omega_max h up to 10 at n = 4): A, e^{Ah} and e^{Ah/2} whole, and the
+    velocity columns of the four others (those that meet N, whose top half is zero), each
+    to 1e-10 of its largest entry (measured <= 2e-11)."""
     from flexarm.sim.integrator import etd_matrices, frozen_matrix
 
     params = MODEL.params.replace(modal_damping=0.01, joint_damping=0.05, tip_inertia=2e-4)
@@ -355,7 +356,9 @@ def test_etd4_frozen_matrices_are_the_exponentials(nl):
                      etd, np.empty((pk.WORK_ROWS, ns)), np.empty((4, ns // 2)))
             ref = etd_matrices(frozen_matrix(model, x), h)
             for e in range(7):
-                assert np.abs(etd[e] - ref[e]).max() <= 1e-10 * np.abs(ref[e]).max(), (n, h, e)
+                cols = slice(None) if e < 3 else slice(ns // 2, None)
+                err = np.abs(etd[e][:, cols] - ref[e][:, cols]).max()
+                assert err <= 1e-10 * np.abs(ref[e][:, cols]).max(), (n, h, e)
 
 
 def test_etd4_holds_the_energy_of_a_released_beam():

@@ -540,7 +540,8 @@ def _rk4_finish(hstep, x, work, nd):
 @njit(cache=True, error_model="numpy")
 def etd_freeze(kind, x, hstep, sp, h, w2, C, wk, etd, nd):
     r"""The ETDRK4 matrices of A = [[0, I], [-S, 0]], S = M(q)^-1 K, at the state x, into
-    ``etd``: A, e^{Ah}, e^{Ah/2}, (h/2) phi_1(Ah/2), h (phi_1 - 3 phi_2 + 4 phi_3),
+    ``etd``: A, e^{Ah}, e^{Ah/2}, and the velocity columns (the only ones N, whose top
+    half is zero, meets) of (h/2) phi_1(Ah/2), h (phi_1 - 3 phi_2 + 4 phi_3),
     h (phi_2 - 2 phi_3), h (4 phi_3 - phi_2) (flexarm.sim.integrator.etd_matrices is the
     scipy reference they are tested against).
 
@@ -548,139 +549,119 @@ def etd_freeze(kind, x, hstep, sp, h, w2, C, wk, etd, nd):
     (``"stiffened"``, ``"elastica"``: L L^T with the reciprocals of L's diagonal on the
     diagonal) or from the quadratic models' [[I0 + q^T C q, h^T], [h, I]] by its Schur
     complement; the motor row is K's over J_M.  Since A^2 = -blockdiag(S, S), every
-    phi_p(Ah) = sum_k (Ah)^k / (k + p)! is [[C_p, h D_p], [T D_p / h, C_p]] with
-    T = -S h^2, C_p = sum_j T^j / (2j + p)!, D_p = sum_j T^j / (2j + 1 + p)!: power series
-    of the nd x nd matrix T, whose spectral radius is (omega_max h)^2, about 3 at the
-    default steps; summed until the terms fall below 1e-17 of the sums.  The damping is
-    left in N (its rates times h are 0.06 or less for Table I's ranges).
+    phi_p(Ah) = sum_k (Ah)^k / (k + p)! is [[G_p, h G_{p+1}], [T G_{p+1} / h, G_p]] with
+    T = -S h^2 and G_p = sum_j T^j / (2j + p)!: power series of the nd x nd matrix T, whose
+    spectral radius is (omega_max h)^2, about 3 at the default steps; summed until the
+    terms fall below 1e-17 of the first.  The damping is left in N (its rates times h are
+    0.06 or less for Table I's ranges).  Written compactly on purpose: every loop nest
+    here costs compile time in each cold start (this function is about 2 s of it).
     """
     m = nd - 1
     n = nd - 2
     ns = 2 * nd
-    N = sp[SP_N]
-    K = sp[SP_K]
-    # Minv = M_link(q)^-1, column by column
-    Minv = np.empty((m, m))
+    h2 = hstep * hstep
+    # sc: 0 T, 1 T^j, 2 scratch, 3..7 G_0..G_4 at h, 8..10 G_0..G_2 at h/2 (T/4)
+    sc = np.zeros((11, nd, nd))
+    # column c of M_link^-1 times the link rows of K, into T's rows 1.. (T = -S h^2)
     b = np.empty(m)
     for c in range(m):
         for i in range(m):
-            b[i] = 0.0
-        b[c] = 1.0
+            b[i] = 1.0 if i == c else 0.0
         if kind == KIND_QUADRATIC:
             m11 = sp[SP_I0]
+            hb = 0.0
             for i in range(n):
                 cq = 0.0
                 for j in range(n):
                     cq += C[i, j] * x[2 + j]
                 m11 += x[2 + i] * cq
-            hb = 0.0
-            for i in range(n):
                 hb += h[i] * b[1 + i]
             y0 = (b[0] - hb) / (m11 - sp[SP_HH])
-            Minv[0, c] = y0
-            for i in range(n):
-                Minv[1 + i, c] = b[1 + i] - h[i] * y0
+            for i in range(m):
+                b[i] = y0 if i == 0 else b[i] - h[i - 1] * y0
         else:
-            for i in range(m):  # L y = b
+            for i in range(m):  # L y = b, then L^T z = y
                 a = b[i]
                 for k in range(i):
                     a -= wk[i * m + k] * b[k]
                 b[i] = a * wk[i * m + i]
-            for i in range(m - 1, -1, -1):  # L^T z = y
+            for i in range(m - 1, -1, -1):
                 a = b[i]
                 for k in range(i + 1, m):
                     a -= wk[k * m + i] * b[k]
                 b[i] = a * wk[i * m + i]
-            for i in range(m):
-                Minv[i, c] = b[i]
-    # T = -S h^2: the motor row, then M_link^-1 times K's link rows
-    T = np.zeros((nd, nd))
-    h2 = hstep * hstep
-    T[0, 0] = -h2 * K / (N * N) / sp[SP_JM]
-    T[0, 1] = h2 * K / N / sp[SP_JM]
-    for i in range(m):
-        T[1 + i, 0] = h2 * K / N * Minv[i, 0]
-        T[1 + i, 1] = -h2 * K * Minv[i, 0]
-        for j in range(n):
-            T[1 + i, 2 + j] = -h2 * w2[j] * Minv[i, 1 + j]
-    # the series: CD[r] for r = 0..4 the coefficients 1/(2j + r)! of T^j at h, and
-    # CH[r] for r = 0..2 the same at h/2 (T/4)
-    CD = np.zeros((5, nd, nd))
-    CH = np.zeros((3, nd, nd))
-    Pw = np.zeros((nd, nd))   # T^j
-    Pn = np.empty((nd, nd))
+        # K's link rows: column 0 (motor) -K/N e_hub, 1 (hub) K e_hub, 2+j omega_j^2 e_{1+j}
+        for i in range(m):
+            if c == 0:
+                sc[0, 1 + i, 0] = h2 * sp[SP_K] / sp[SP_N] * b[i]
+                sc[0, 1 + i, 1] = -h2 * sp[SP_K] * b[i]
+            else:
+                sc[0, 1 + i, 1 + c] = -h2 * w2[c - 1] * b[i]
+    sc[0, 0, 0] = -h2 * sp[SP_K] / (sp[SP_N] * sp[SP_N]) / sp[SP_JM]
+    sc[0, 0, 1] = h2 * sp[SP_K] / sp[SP_N] / sp[SP_JM]
+    # the series G_p = sum_j T^j / (2j + p)!, p = 0..4 at h, and at h/2 (T/4: 4^-j)
+    coef = np.empty(8)
+    for r in range(8):
+        p = r if r < 5 else r - 5
+        c = 1.0
+        for k in range(2, p + 1):
+            c /= k
+        coef[r] = c
     for i in range(nd):
-        Pw[i, i] = 1.0
-    fact = np.empty(5)        # 1 / (2j + r)!
-    fact[0] = 1.0
-    for r in range(1, 5):
-        fact[r] = fact[r - 1] / r
-    quarter = 1.0             # 4^-j
+        sc[1, i, i] = 1.0
     for jj in range(200):
         big = 0.0
         for i in range(nd):
             for k in range(nd):
-                pw = Pw[i, k]
-                big = max(big, abs(pw))
-                for r in range(5):
-                    CD[r, i, k] += fact[r] * pw
-                for r in range(3):
-                    CH[r, i, k] += fact[r] * quarter * pw
-        if jj > 3 and big * fact[0] < 1e-17:
+                pw = sc[1, i, k]
+                big = max(big, abs(pw) * coef[0])
+                for r in range(8):
+                    sc[3 + r, i, k] += coef[r] * pw
+        if jj > 3 and big < 1e-17:
             break
-        # the next power, and 1/(2(j+1) + r)! = 1/(2j + r)! / ((2j + r + 1)(2j + r + 2))
-        for i in range(nd):
+        for i in range(nd):     # T^(j+1)
             for k in range(nd):
                 a = 0.0
                 for l in range(nd):
-                    a += Pw[i, l] * T[l, k]
-                Pn[i, k] = a
+                    a += sc[1, i, l] * sc[0, l, k]
+                sc[2, i, k] = a
         for i in range(nd):
             for k in range(nd):
-                Pw[i, k] = Pn[i, k]
-        for r in range(5):
-            fact[r] /= (2 * jj + r + 1) * (2 * jj + r + 2)
-        quarter *= 0.25
-    # TD[r] = T CD[r] (r = 1..4) and TH[r] = (T/4) CH[r] (r = 1, 2): the bottom-left blocks
-    TD = np.zeros((5, nd, nd))
-    TH = np.zeros((3, nd, nd))
-    for i in range(nd):
-        for k in range(nd):
-            for l in range(nd):
-                t = T[i, l]
-                for r in range(1, 5):
-                    TD[r, i, k] += t * CD[r, l, k]
-                for r in range(1, 3):
-                    TH[r, i, k] += 0.25 * t * CH[r, l, k]
-    # phi_p(Ah) = [[C_p, h D_p], [T D_p / h, C_p]] with C_p = CD[p], D_p = CD[p + 1]; at h/2
-    # the same with CH, T/4 and h/2
+                sc[1, i, k] = sc[2, i, k]
+        for r in range(8):      # 1/(2(j+1) + p)! = 1/(2j + p)! / ((2j + p + 1)(2j + p + 2))
+            p = r if r < 5 else r - 5
+            coef[r] /= (2 * jj + p + 1) * (2 * jj + p + 2) * (4.0 if r >= 5 else 1.0)
+    # assemble (velocity columns only for P, F1..F3)
     hh = 0.5 * hstep
-    for i in range(ns):
-        for k in range(ns):
-            etd[EX_A, i, k] = 0.0
+    for e in range(7):
+        for i in range(ns):
+            for k in range(ns):
+                etd[e, i, k] = 0.0
     for i in range(nd):
         etd[EX_A, i, nd + i] = 1.0
         for k in range(nd):
-            etd[EX_A, nd + i, k] = T[i, k] / h2
-            # E = phi_0(Ah), E2 = phi_0(Ah/2), P = (h/2) phi_1(Ah/2)
-            etd[EX_E, i, k] = etd[EX_E, nd + i, nd + k] = CD[0, i, k]
-            etd[EX_E, i, nd + k] = hstep * CD[1, i, k]
-            etd[EX_E, nd + i, k] = TD[1, i, k] / hstep
-            etd[EX_E2, i, k] = etd[EX_E2, nd + i, nd + k] = CH[0, i, k]
-            etd[EX_E2, i, nd + k] = hh * CH[1, i, k]
-            etd[EX_E2, nd + i, k] = TH[1, i, k] / hh
-            etd[EX_P, i, k] = etd[EX_P, nd + i, nd + k] = hh * CH[1, i, k]
-            etd[EX_P, i, nd + k] = hh * hh * CH[2, i, k]
-            etd[EX_P, nd + i, k] = TH[2, i, k]
-            # F1 = h (phi_1 - 3 phi_2 + 4 phi_3), F2 = h (phi_2 - 2 phi_3),
-            # F3 = h (4 phi_3 - phi_2)
-            for e, w1, w2_, w3 in ((EX_F1, 1.0, -3.0, 4.0), (EX_F2, 0.0, 1.0, -2.0),
-                                   (EX_F3, 0.0, -1.0, 4.0)):
-                cp = w1 * CD[1, i, k] + w2_ * CD[2, i, k] + w3 * CD[3, i, k]
-                etd[e, i, k] = etd[e, nd + i, nd + k] = hstep * cp
-                etd[e, i, nd + k] = h2 * (w1 * CD[2, i, k] + w2_ * CD[3, i, k]
-                                         + w3 * CD[4, i, k])
-                etd[e, nd + i, k] = w1 * TD[2, i, k] + w2_ * TD[3, i, k] + w3 * TD[4, i, k]
+            td = 0.0   # (T G_1)[i, k], and (T G_1)[i, k] at h/2 without its 1/4
+            th = 0.0
+            for l in range(nd):
+                td += sc[0, i, l] * sc[4, l, k]
+                th += sc[0, i, l] * sc[9, l, k]
+            g0, g1, g2, g3, g4 = sc[3, i, k], sc[4, i, k], sc[5, i, k], sc[6, i, k], sc[7, i, k]
+            q0, q1, q2 = sc[8, i, k], sc[9, i, k], sc[10, i, k]
+            etd[EX_A, nd + i, k] = sc[0, i, k] / h2
+            etd[EX_E, i, k] = etd[EX_E, nd + i, nd + k] = g0          # phi_0(Ah)
+            etd[EX_E, i, nd + k] = hstep * g1
+            etd[EX_E, nd + i, k] = td / hstep
+            etd[EX_E2, i, k] = etd[EX_E2, nd + i, nd + k] = q0        # phi_0(Ah/2)
+            etd[EX_E2, i, nd + k] = hh * q1
+            etd[EX_E2, nd + i, k] = 0.25 * th / hh
+            etd[EX_P, nd + i, nd + k] = hh * q1                      # (h/2) phi_1(Ah/2)
+            etd[EX_P, i, nd + k] = hh * hh * q2
+            etd[EX_F1, nd + i, nd + k] = hstep * (g1 - 3.0 * g2 + 4.0 * g3)
+            etd[EX_F1, i, nd + k] = h2 * (g2 - 3.0 * g3 + 4.0 * g4)
+            etd[EX_F2, nd + i, nd + k] = hstep * (g2 - 2.0 * g3)
+            etd[EX_F2, i, nd + k] = h2 * (g3 - 2.0 * g4)
+            etd[EX_F3, nd + i, nd + k] = hstep * (4.0 * g3 - g2)
+            etd[EX_F3, i, nd + k] = h2 * (4.0 * g4 - g3)
 
 
 @njit(cache=True, error_model="numpy")
@@ -753,7 +734,7 @@ def steps_stiffened(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
                 if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
-                    etd_freeze(KIND_STIFFENED, x, hstep, sp, h, w2, C, wk, etd, nd)
+                    etd_freeze(int(sp[SP_KIND]), x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
             if etd_on:
@@ -783,7 +764,7 @@ def steps_elastica(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
                 if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
-                    etd_freeze(KIND_ELASTICA, x, hstep, sp, h, w2, C, wk, etd, nd)
+                    etd_freeze(int(sp[SP_KIND]), x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
             if etd_on:
@@ -813,7 +794,7 @@ def steps_quadratic(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
                 if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
-                    etd_freeze(KIND_QUADRATIC, x, hstep, sp, h, w2, C, wk, etd, nd)
+                    etd_freeze(int(sp[SP_KIND]), x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
             if etd_on:
