@@ -538,9 +538,10 @@ def report(r):
                  f"{c['reference_substeps']} | {c['reference_simulated_s']:g} s | "
                  f"{fmt_t(c['reference'])} | {fmt_t(c['reference_per_simulated_s'])} | "
                  f"{c['reference_real_time_factor']:.3f}x |")
-    L += ["", f"The default model runs at {1 / cl['vs_stiffened']:.2f}x the speed of the "
-          f"stiffened + RK4 loop ({cl['vs_stiffened']:.2f}x its time): its RHS costs about "
-          "5x the stiffened one at n = 2, and ETD4 takes 3 substeps where RK4 takes 11. "
+    L += ["", f"The default model runs at {cl['vs_stiffened']:.2f}x the speed of the "
+          f"stiffened + RK4 loop ({1 / cl['vs_stiffened']:.2f}x its time): its RHS costs about "
+          "5x the stiffened one at n = 2, ETD4 takes 3 substeps where RK4 takes 11, and ETD4 "
+          "freezes its linear part on the mass matrix once per sample. "
           f"Speedup against the reference (per simulated second): **{cl['speedup']:.0f}x** "
           f"(elastica), {cs['speedup']:.0f}x (stiffened). The reference is slow, so it runs "
           "over the first "
