@@ -62,10 +62,14 @@ def test_drawn_tip_is_the_model_tip_at_the_frame_time(run):
         bx, by = art["beam"].get_data()
         assert (bx[-1], by[-1]) == (tip[0], tip[1])  # the beam ends at the tip itself
         np.testing.assert_allclose((bx[0], by[0]), (0.0, 0.0), atol=1e-12)  # at the hub
-        np.testing.assert_allclose(np.hypot(tip[0], tip[1]), np.hypot(
-            L - 0.5 * x[2:4] @ model.modes.slope_gram @ x[2:4], x[2:4] @ model.modes.tip),
-            rtol=1e-12)
+        # its distance from the hub: the link's own hub-frame tip (for the scenario's
+        # "elastica", the integrals of cos and sin of the tangent angle)
+        np.testing.assert_allclose(np.hypot(tip[0], tip[1]),
+                                   np.hypot(model.tip_axial(x), model.tip_deflection(x)),
+                                   rtol=1e-12)
+        assert model.tip_axial(x) <= L
         if i == 60:
+            assert model.tip_axial(x) < L - 0.005  # drawn in: by 8.6 mm at 10 cm of deflection
             # the paper's task bends this arm: the drawing is no straight line
             assert np.max(np.abs(by * np.cos(x[1]) - bx * np.sin(x[1]))) > 0.05
     # the insets show the record up to the frame, not beyond
