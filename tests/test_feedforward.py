@@ -74,14 +74,16 @@ def test_continuous_feedforward_makes_the_hub_follow_the_path(model, sine_plan):
     X = sol.sol(ts).T
     assert np.abs(X[:, 1] - hold.jet(ts, 0)[0]).max() < 3e-8
     run = ff.HubDrivenBeam(model).run(hold, 0.0, t_end, np.zeros(4), steps=12000)
-    u_plan = run.z[::20, :2] @ model.modes.tip
-    assert np.abs(model.tip_deflection(X) - u_plan).max() < 3e-8
+    x_plan = np.zeros_like(X)
+    x_plan[:, 2:4] = run.z[::20, :2]
+    assert np.abs(model.tip_deflection(X) - model.tip_deflection(x_plan)).max() < 3e-8
 
 
 def test_held_table_on_the_nominal_plant(model, sine_plan):
     """The 1 ms table (hold averages, hold-compensated) open loop through flexarm's loop:
     hub within 3e-5 deg of the sine over [1, 5] s (measured 1.5e-5 deg; a point sample
-    leaves 0.36 deg), beam within 1e-6 of the reference state; peak 0.213 N m."""
+    leaves 0.36 deg), beam within 1e-6 of the reference state; peak 0.2126 N m on the
+    default "elastica" model."""
     orbit, plan, tab = sine_plan
     res = fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop(tab.t, tab.tau, model), 5.0)
     w = res.t >= 1.0
@@ -89,7 +91,7 @@ def test_held_table_on_the_nominal_plant(model, sine_plan):
     assert err < 3e-5
     k = np.arange(1000, 5000)
     assert np.abs(res.y[k, 2:4] - tab.x[k, 2:4]).max() < 1e-6
-    assert tab.info["peak_torque_Nm"] == pytest.approx(0.2132, abs=1e-4)
+    assert tab.info["peak_torque_Nm"] == pytest.approx(0.2126, abs=1e-4)   # "stiffened": 0.2132
     assert tab.torque_tv(1.0, 5.0) < 1.0
 
 
@@ -150,14 +152,14 @@ def test_errors_name_the_setting(model):
 def test_tip_vibration_metric_on_the_feedforward_run(model, sine_plan):
     """The nominal plant under the 1 ms table tracks the sine and its beam rides the
     periodic orbit: tip vibration (tip minus the orbit's forced deflection, t >= 1 s)
-    about 1 um against 175.6 mm of forced deflection; the same run without the planned
+    about 1 um against 174.6 mm of forced deflection ("elastica"); the same run without the planned
     start (the rigid feedforward of the bare sine from rest) leaves millimetres."""
     from flexarm.sim.metrics import run_metrics
 
     orbit, plan, tab = sine_plan
     res = fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop(tab.t, tab.tau, model), 5.0)
     m = run_metrics(res, 1.0, SINE, with_tip_vibration=True)
-    assert m["forced_tip_mm"] == pytest.approx(175.6, abs=0.1)
+    assert m["forced_tip_mm"] == pytest.approx(174.6, abs=0.1)   # "stiffened": 175.6
     assert m["tip_vibration_mm"] < 0.005
     bare = ff.inverse_dynamics(model, SINE, 5.0, 1e-3, z0=np.zeros(4), torque_limit=None)
     x0 = model.rest_state()

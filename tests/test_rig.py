@@ -140,15 +140,19 @@ def test_step_from_plain_python_gives_the_compiled_torques(model, r2r):
 
 def test_estimator_converges_on_the_nonlinear_plant_from_a_wrong_initial_state(model, r2r):
     """The plant starts 5 mrad off and with 4 mm of tip deflection; the estimator at the
-    reference (rest at 0).  The estimate of the hub converges within 0.5 s (to 1e-3 of
-    the offset) and of the tip within 5 s (to 1 % of the initial error: the link-noise
-    rule trusts the beam model, so the beam estimate converges at about 1/s; measured
-    4e-4 at 6 s)."""
+    reference (rest at 0).  The estimate of the hub is within 2 % of the offset after
+    0.5 s, in the middle of the move (measured 4.6e-5 rad on "elastica" with ETD4; the
+    estimate there still carries the beam's error, and the gear mode rung by the offset),
+    and within 1e-3 of it after 5 s (measured 4e-7); the tip within 5 s to 1 % of the
+    initial error (the link-noise rule trusts the beam model, so the beam estimate
+    converges at about 1/s; measured 7e-4 of it).  An earlier 1e-3 bound at 0.5 s held
+    only on a plant integrated by RK4 at omega h = 0.5, whose gear mode is 3e-5 rad off
+    DOP853 there."""
     ctrl, _ = r2r
     x0 = model.rest_state(0.005)
     x0[2] = 0.002
     tip0 = float(model.tip_deflection(x0))
-    for T, hub_tol, tip_tol in ((0.5, 5e-6, None), (5.0, 5e-6, 0.01 * tip0)):
+    for T, hub_tol, tip_tol in ((0.5, 1e-4, None), (5.0, 5e-6, 0.01 * tip0)):
         res = fa.simulate(fa.FlexiblePlant(model), ctrl, T, x0=x0)
         xh, xt = ctrl.state_estimate(round(T / TS)), res.y[-1]
         assert abs(xh[1] - xt[1]) < hub_tol

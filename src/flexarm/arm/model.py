@@ -43,8 +43,9 @@ class ArmModel:
         Physical parameters (default Table I, density corrected).
     n_modes : int
         Number of assumed clamped-mass modes (1 to 40).
-    nonlinearity : {"stiffened", "stiffened_second_order", "paper", "linear"}
-        Which kinetic- and elastic-energy model to use (:mod:`flexarm.arm.link`).
+    nonlinearity : {"elastica", "stiffened", "stiffened_second_order", "paper", "linear"}
+        Which kinetic- and elastic-energy model to use (:mod:`flexarm.arm.link`); the
+        default ``"elastica"`` is geometrically exact (``docs/elastica.md``).
 
     Notes
     -----
@@ -53,17 +54,18 @@ class ArmModel:
     torque on the joint ``tau_J`` (N m).
 
     ``C`` is the coefficient of ``1/2 q^T C q dtheta_J^2`` in the kinetic energy of the
-    quadratic models; for ``"stiffened"`` it is that of its second-order expansion
-    (M_u - G), which fixes the linearisation about a steady spin.
+    quadratic models; for ``"stiffened"`` and ``"elastica"`` it is that of their
+    second-order expansion (M_u - G), which fixes the linearisation about a steady spin.
 
     The bending energy is :meth:`bending_energy`: ``1/2 q^T Omega^2 q`` for the three
-    quadratic models, plus the quartic curvature term ``1/2 int EI u''^2 u'^2`` for
+    quadratic models and, exactly, for ``"elastica"`` (its curvature is alpha' =
+    phi''.q), plus the quartic curvature term ``1/2 int EI u''^2 u'^2`` for
     ``"stiffened"`` (:attr:`bending`).  :meth:`stiffness_matrix` is its constant
     (linear) part and :meth:`potential_forces` the whole gradient of V.
     """
 
     def __init__(self, params: ArmParameters = TABLE_I, n_modes: int = 2,
-                 nonlinearity: str = "stiffened"):
+                 nonlinearity: str = "elastica"):
         self.params = params
         self.modes: ModeSet = clamped_mass_modes(params, n_modes)
         self.link: Link = make_link(nonlinearity, self.modes, params)
@@ -113,19 +115,25 @@ class ArmModel:
         return self.link.kernel_bending
 
     def kernel_arrays(self, rigid: bool = False):
-        """(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm): the model packed for the
-        compiled kernels of :mod:`flexarm.arm.kernel` (``rigid``: the slow model, eq. 22).
+        """(sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm): the model
+        packed for the compiled kernels of :mod:`flexarm.arm.kernel`, which documents every
+        slot (``rigid``: the slow model, eq. 22).
 
         ``pm``, ``pphi``, ``pD`` are the mass points of the ``"stiffened"`` model
-        (:attr:`ArmModel.kernel_points`; empty otherwise), ``pb``, ``pS`` its quartic
-        bending energy (:attr:`ArmModel.kernel_bending`: bending points or their
-        compressed form, one of them empty; both empty otherwise) and ``wk`` the kernel's
-        scratch space, ``nm`` the size marker (``flexarm.arm.kernel.size_marker``).  Build one
-        tuple per simulation: the kernel writes into ``wk``.
+        (:attr:`ArmModel.kernel_points`), ``pb``, ``pS`` its quartic bending energy
+        (:attr:`ArmModel.kernel_bending`: bending points or their compressed form, one of
+        them empty); ``em``, ``et``, ``er`` the ``"elastica"`` link on its nodes and ``ex``,
+        ``ez`` its scratch.  The slots of the other kinds are empty arrays of the same
+        dimensions, so that every kind types the same tuple and the loop compiles once.
+        ``wk`` is the kernel's scratch space and ``nm`` the size marker
+        (``flexarm.arm.kernel.size_marker``).  Build one tuple per simulation: the kernel
+        writes into ``wk``, ``ex`` and ``ez``.
         """
         m = self
         p = m.params
         n = m.n_modes
+        link = m.link
+        kind = kernel.KIND_QUADRATIC if rigid else link.kernel_kind
         sp = np.zeros(kernel.SP_SIZE)
         sp[kernel.SP_JM] = p.motor_inertia
         sp[kernel.SP_K] = p.gear_stiffness
@@ -136,17 +144,26 @@ class ArmModel:
         sp[kernel.SP_MS] = m.slow_inertia
         sp[kernel.SP_RIGID] = 1.0 if rigid else 0.0
         sp[kernel.SP_HH] = float(m.h @ m.h)
-        exact = m.foreshortened and not rigid
-        sp[kernel.SP_EXACT] = 1.0 if exact else 0.0
-        if exact:
+        sp[kernel.SP_KIND] = float(kind)
+        if kind == kernel.KIND_STIFFENED:
             pm, pphi, pD = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_points)
             pb, pS = (np.ascontiguousarray(a, dtype=float) for a in m.kernel_bending)
         else:
             pm, pphi, pD = np.zeros(0), np.zeros((0, n)), np.zeros((0, n, n))
             pb, pS = np.zeros((0, 2 * n + 1)), np.zeros((0, n, n))
+        nq = 0
+        if kind == kernel.KIND_ELASTICA:
+            Q = link.quadrature
+            nq = Q.size
+            # W = R^T R: W is SPD (a Gram matrix of the nodes' integration rows, S regular)
+            R = np.linalg.cholesky(Q.W).T
+            em, et, er = (np.ascontiguousarray(a, dtype=float) for a in (Q.dM, Q.P, R.T))
+        else:
+            em, et, er = np.zeros((0, 0)), np.zeros((0, n + 1)), np.zeros((0, 0))
+        ex, ez = np.zeros((nq, 2 * n + 4)), np.zeros((nq, 2 * n + 4))
         return (sp, m.h.copy(), m.omega2.copy(), m.modal_c.copy(),
-                np.ascontiguousarray(m.C), pm, pphi, pD, pb, pS,
-                np.zeros(kernel.scratch_size(n)), kernel.size_marker(n))
+                np.ascontiguousarray(m.C), pm, pphi, pD, pb, pS, em, et, er, ex, ez,
+                np.zeros(kernel.scratch_size(n, nq)), kernel.size_marker(n))
 
     # --- structure ----------------------------------------------------------------
     def _split(self, x):
@@ -265,8 +282,17 @@ class ArmModel:
 
     # --- outputs (flexarm.arm.outputs) ----------------------------------------------
     def tip_deflection(self, x) -> np.ndarray:
-        """u(L, t) in m, for a state or an array of states (last axis = state)."""
+        """u(L, t) in m, the tip's transverse coordinate in the hub frame, for a state or
+        an array of states (last axis = state)."""
         return outputs.tip_deflection(self, x)
+
+    def tip_axial(self, x) -> np.ndarray:
+        """The tip's axial coordinate in the hub frame, m."""
+        return outputs.tip_axial(self, x)
+
+    def tip_slope(self, x) -> np.ndarray:
+        """Angle of the beam's tangent at the tip relative to the hub, rad."""
+        return outputs.tip_slope(self, x)
 
     def root_strain(self, x) -> np.ndarray:
         """Bending strain at the beam surface at the root, (h/2) u''(0): what gauges read."""
@@ -285,12 +311,13 @@ class ArmModel:
         return outputs.tip_acceleration(self, x, tau_M, tau_J)
 
     def deflection(self, x, xs) -> np.ndarray:
-        """Beam deflection u(x_s) at stations xs (m) for a state or an array of states."""
+        """The beam's transverse coordinate at stations xs (m) for a state or an array of
+        states (:func:`outputs.deflection`)."""
         return outputs.deflection(self, x, xs)
 
     def beam_position(self, x, xs) -> np.ndarray:
         """Plane coordinates (X, Y) of the beam at stations xs (m), shape (..., len(xs), 2),
-        foreshortened like :meth:`tip_position` (:func:`outputs.beam_position`)."""
+        by the link's kinematics like :meth:`tip_position` (:func:`outputs.beam_position`)."""
         return outputs.beam_position(self, x, xs)
 
     # --- linear analysis (flexarm.arm.linear) ---------------------------------------

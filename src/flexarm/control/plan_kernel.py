@@ -14,7 +14,16 @@ import numpy as np
 from numba import njit
 
 from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
-from ..arm.kernel import ENTRY_JOINT, SP_EXACT, SP_N, quadratic_rhs, stiffened_rhs
+from ..arm.kernel import (
+    ENTRY_JOINT,
+    KIND_ELASTICA,
+    KIND_STIFFENED,
+    SP_KIND,
+    SP_N,
+    elastica_rhs,
+    quadratic_rhs,
+    stiffened_rhs,
+)
 
 
 @njit(cache=True, inline="always")
@@ -73,8 +82,8 @@ def _advance(z, k, hstep, n2):
 # branch between kinds inside the stage loop ran 3.5x slower (measured, as for the RK4 of
 # flexarm.arm.kernel).  The steps around the call are the shared inline helpers above.
 @njit(cache=True, error_model="numpy")
-def beam_stiffened(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, out_z,
-                   out_F, out_ddq):
+def beam_stiffened(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                   ez, wk, nm, out_z, out_F, out_ddq):
     """RK4 of the beam (q, dq) under the hub path, ``"stiffened"`` (see beam_under_hub)."""
     n2 = z0.shape[0]
     n, nd, N = n2 // 2, n2 // 2 + 2, sp[SP_N]
@@ -87,8 +96,8 @@ def beam_stiffened(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, 
             jj = 2 * s + _stage_state(z, k, st, hstep, zt, n2)
             _hub_state(x, zt, path, jj, N, n, nd)
             for w in range(2):   # the hub torque as a joint torque: 0, then 1
-                stiffened_rhs(0.0, x, 0.0, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                              dps[w], ENTRY_JOINT, d[w])
+                stiffened_rhs(0.0, x, 0.0, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+                              ex, ez, wk, nm, dps[w], ENTRY_JOINT, d[w])
             F = _hub_torque(path[jj, 2], zt, d[0], d[1], k[st], n, nd)
             if st == 0:
                 _record(s, z, F, k, out_z, out_F, out_ddq, n)
@@ -97,8 +106,8 @@ def beam_stiffened(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, 
 
 
 @njit(cache=True, error_model="numpy")
-def beam_quadratic(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm, out_z,
-                   out_F, out_ddq):
+def beam_quadratic(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                   ez, wk, nm, out_z, out_F, out_ddq):
     """RK4 of the beam (q, dq) under the hub path, the quadratic models."""
     n2 = z0.shape[0]
     n, nd, N = n2 // 2, n2 // 2 + 2, sp[SP_N]
@@ -111,8 +120,32 @@ def beam_quadratic(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, 
             jj = 2 * s + _stage_state(z, k, st, hstep, zt, n2)
             _hub_state(x, zt, path, jj, N, n, nd)
             for w in range(2):   # the hub torque as a joint torque: 0, then 1
-                quadratic_rhs(0.0, x, 0.0, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, wk, nm,
-                              dps[w], ENTRY_JOINT, d[w])
+                quadratic_rhs(0.0, x, 0.0, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+                              ex, ez, wk, nm, dps[w], ENTRY_JOINT, d[w])
+            F = _hub_torque(path[jj, 2], zt, d[0], d[1], k[st], n, nd)
+            if st == 0:
+                _record(s, z, F, k, out_z, out_F, out_ddq, n)
+        if s < m:
+            _advance(z, k, hstep, n2)
+
+
+@njit(cache=True, error_model="numpy")
+def beam_elastica(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
+                  ez, wk, nm, out_z, out_F, out_ddq):
+    """RK4 of the beam (q, dq) under the hub path, ``"elastica"`` (see beam_under_hub)."""
+    n2 = z0.shape[0]
+    n, nd, N = n2 // 2, n2 // 2 + 2, sp[SP_N]
+    x, d, k, zt, z = np.zeros(n2 + 4), np.empty((2, n2 + 4)), np.empty((4, n2)), \
+        np.empty(n2), z0.copy()
+    dps = np.array([[1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 1.0]])
+    m = (path.shape[0] - 1) // 2
+    for s in range(m + 1):
+        for st in range(4 if s < m else 1):
+            jj = 2 * s + _stage_state(z, k, st, hstep, zt, n2)
+            _hub_state(x, zt, path, jj, N, n, nd)
+            for w in range(2):   # the hub torque as a joint torque: 0, then 1
+                elastica_rhs(0.0, x, 0.0, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er,
+                             ex, ez, wk, nm, dps[w], ENTRY_JOINT, d[w])
             F = _hub_torque(path[jj, 2], zt, d[0], d[1], k[st], n, nd)
             if st == 0:
                 _record(s, z, F, k, out_z, out_F, out_ddq, n)
@@ -129,5 +162,7 @@ def beam_under_hub(z0, path, hstep, sp, *arrays):
     ``out_F`` (m + 1,), ``out_ddq`` (m + 1, n): z, the hub torque F and ddq at the m + 1
     step times.
     """
-    kernel = beam_stiffened if sp[SP_EXACT] != 0.0 else beam_quadratic
+    kind = int(sp[SP_KIND])
+    kernel = (beam_elastica if kind == KIND_ELASTICA
+              else beam_stiffened if kind == KIND_STIFFENED else beam_quadratic)
     kernel(z0, path, hstep, sp, *arrays)
