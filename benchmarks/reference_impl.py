@@ -88,3 +88,48 @@ def reference_closed_loop(model, controller, duration, Ts, n_sub, x0, disturbanc
             t += h
         out[k + 1] = x
     return out, taus
+
+
+def reference_rig_loop(model, controller, sensors, duration, Ts, n_sub, x0,
+                       disturbance=None):
+    """The rig's sampled-data loop in plain numpy: at each sample the sensors read the
+    state (the accelerometer from the Python dx/dt under the held torque and E(t)), the
+    seeded noise is added and the encoders quantised (``SensorSet.exact``,
+    ``noise_array``, ``quantize``), the controller's ``step(t, z)`` gives the torque, and
+    RK4 integrates the plant between samples with the torque held.  Returns the states at
+    the samples, shape (samples + 1, 2n + 4), and the held torques."""
+    f = _plant_rhs(model)
+    nd = model.n_modes + 2
+    gain_d = model.slow_inertia / model.params.gear_ratio
+    a_d = 0.0 if disturbance is None else disturbance.amplitude
+    w_d = 0.0 if disturbance is None else disturbance.frequency
+
+    def d_torque(t):
+        return gain_d * a_d * np.sin(w_d * t)
+
+    x = np.array(x0, dtype=float)
+    h = Ts / n_sub
+    n_samples = round(duration / Ts)
+    noise = sensors.noise_array(n_samples)
+    out = np.empty((n_samples + 1, x.size))
+    out[0] = x
+    taus = np.empty(n_samples)
+    held = 0.0
+    controller.reset()
+    for k in range(n_samples):
+        t = k * Ts
+        acc = f(x, held + d_torque(t))[nd:]
+        z = sensors.exact(model, x, acc=acc)
+        if noise.shape[0]:
+            z = z + noise[k]
+        tau = float(controller.step(t, sensors.quantize(z)))
+        taus[k] = held = tau
+        for _ in range(n_sub):
+            k1 = f(x, tau + d_torque(t))
+            k2 = f(x + 0.5 * h * k1, tau + d_torque(t + 0.5 * h))
+            k3 = f(x + 0.5 * h * k2, tau + d_torque(t + 0.5 * h))
+            k4 = f(x + h * k3, tau + d_torque(t + h))
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            t += h
+        out[k + 1] = x
+    return out, taus

@@ -29,7 +29,11 @@ sys.path.insert(0, str(HERE))
 
 import flexarm as fa  # noqa: E402
 from flexarm.reproduce import PAPER  # noqa: E402
-from reference_impl import reference_closed_loop, reference_openloop  # noqa: E402
+from reference_impl import (  # noqa: E402
+    reference_closed_loop,
+    reference_openloop,
+    reference_rig_loop,
+)
 
 TS = PAPER["sample_time"]
 # the re-tuned design of `flexarm reproduce` (n = 2), reused as is for the other n
@@ -40,7 +44,9 @@ TARGETS = {"speedup_vs_reference": 50.0, "real_time_factor": 100.0,
            "default_real_time_factor": 50.0,
            "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0,
            # an animation of a 5 s run at 25 fps renders faster than it plays
-           "animate_5s_25fps_s": 5.0}
+           "animate_5s_25fps_s": 5.0,
+           # issue 12: the rig loop (sensors, Kalman filter, feedforward table, LQR) at n = 2
+           "rig_real_time_factor": 50.0}
 
 
 def stats(ts):
@@ -157,6 +163,45 @@ def bench_closed_loop(reps, ref_reps, dur=5.0, ref_dur=0.5):
     default, st = out[fa.NONLINEARITIES[0]], out["stiffened"]
     return {**default, "stiffened": st,
             "vs_stiffened": st["ours"]["median_s"] / default["ours"]["median_s"]}
+
+
+def bench_rig(reps, ref_reps, dur=5.0, ref_dur=0.5):
+    """The rig loop of ``scenarios/rig_sine.toml`` at n = 2 (default plant model, rig
+    sensors with noise and quantisation, Kalman filter + LQR + feedforward table as one
+    compiled block), against the plain reference: numpy RHS + RK4, the sensors in Python,
+    the controller's Python ``step(t, z)``."""
+    from flexarm.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "rig_sine.toml")
+    model, ctrl, sensors = sc.model, sc.controller, sc.sensor
+    sc.run()                                      # compile outside the timing
+    ours, t_ours = timed(sc.run, reps)
+    ref_sub = fa.RK4().substeps(sc.plant, TS)
+    x0 = model.rest_state() if sc.x0 is None else sc.x0
+    (ref_y, ref_tau), t_ref = timed(
+        lambda: reference_rig_loop(model, ctrl, sensors, ref_dur, TS, ref_sub, x0,
+                                   sc.disturbance), ref_reps)
+    k = ref_y.shape[0]
+    stride = max(1, round(sc.recorder.rate * TS))     # records per sample
+    ours_y, ours_tau = ours.y[::stride][:k], ours.tau[::stride][:k - 1]
+    th_o, th_r = ours_y[:, 1], ref_y[:, 1]
+    ours_ps, ref_ps = scaled(t_ours, dur), scaled(t_ref, ref_dur)
+    return {
+        "case": f"rig loop of scenarios/rig_sine.toml, n = 2, \"{model.nonlinearity}\" "
+                "plant, 4 rig sensors (noise, quantisation), Kalman filter + LQR + "
+                "feedforward table, 2 sin(2 pi t), E = 20 sin t, Ts = 1 ms",
+        "nonlinearity": model.nonlinearity, "integrator": sc.integrator.name,
+        "status": ours.status, "simulated_s": dur, "reference_simulated_s": ref_dur,
+        "substeps": ours.substeps, "reference_substeps": ref_sub,
+        "ours": t_ours, "reference": t_ref,
+        "speedup": ref_ps["median_s"] / ours_ps["median_s"],
+        "real_time_factor": dur / t_ours["median_s"],
+        "reference_real_time_factor": ref_dur / t_ref["median_s"],
+        "agreement": {"window_s": ref_dur,
+                      "theta_J_max_abs_diff_rad": float(np.abs(th_o - th_r).max()),
+                      "tau_max_abs_diff_Nm": float(np.abs(ours_tau - ref_tau).max()),
+                      "tau_peak_Nm": float(np.abs(ref_tau).max())},
+    }
 
 
 def bench_openloop_n2(reps, dur=1.0):
@@ -479,6 +524,9 @@ def report(r):
         "cost no worse than linear in n after the step size":
             mo["no_worse_than_linear_after_step"],
     }
+    rg = r["rig"]
+    tg[">= 50x real time warm, the rig loop (issue 12)"] = (
+        rg["status"] == 0 and rg["real_time_factor"] >= TARGETS["rig_real_time_factor"])
     an = r["animation"]
     tg["animate 5 s at 25 fps (GIF) <= 5 s"] = (an["gif"]["median_s"]
                                                  <= TARGETS["animate_5s_25fps_s"])
@@ -512,6 +560,8 @@ def report(r):
             "per-substep cost / n: " + ", ".join(
                 f"{v:.2f}" for v in mo["per_substep_us_per_mode"]) + " us",
     }
+    vals[">= 50x real time warm, the rig loop (issue 12)"] = (
+        f"{rg['real_time_factor']:.1f}x ({rg['speedup']:.0f}x the reference)")
     vals["animate 5 s at 25 fps (GIF) <= 5 s"] = (f"{an['gif']['median_s']:.2f} s "
                                                    f"({an['gif']['frames']} frames)")
     if "reproduce" in cli:
@@ -553,6 +603,25 @@ def report(r):
           f"{cs['ours_ns_per_rhs_eval']:.0f} ns (stiffened), loop and controller included; "
           f"reference {cl['reference_us_per_rhs_eval']:.1f} / "
           f"{cs['reference_us_per_rhs_eval']:.1f} us.", ""]
+    ra = rg["agreement"]
+    L += ["## The rig loop against the reference", "",
+          f"{rg['case']}. Ours: the whole loop compiled (sensors, noise, quantisation, the "
+          "Kalman filter, LQR and feedforward table as one linear block; "
+          f"{rg['integrator']}, {rg['substeps']} substeps). The reference: numpy RHS and RK4 "
+          f"({rg['reference_substeps']} substeps), the sensors in Python "
+          "(`SensorSet.exact`, the same seeded noise, `quantize`) and the same controller "
+          "object's Python `step(t, z)`.", "",
+          "| loop | simulated | wall, median [min, max] | real-time factor |",
+          "|---|---|---|---|",
+          f"| flexarm | {rg['simulated_s']:g} s | {fmt_t(rg['ours'])} | "
+          f"{rg['real_time_factor']:.1f}x |",
+          f"| reference | {rg['reference_simulated_s']:g} s | {fmt_t(rg['reference'])} | "
+          f"{rg['reference_real_time_factor']:.3f}x |", "",
+          f"Speedup per simulated second: **{rg['speedup']:.0f}x**. Over the reference's "
+          f"{ra['window_s']:g} s the hub angles differ by at most "
+          f"{ra['theta_J_max_abs_diff_rad']:.1e} rad and the torques by "
+          f"{ra['tau_max_abs_diff_Nm']:.1e} N m (peak {ra['tau_peak_Nm']:.3f} N m): the two "
+          "integrators' errors, fed through the loop.", ""]
     for c in (cl, cs):
         ag = c["agreement"]
         L += [f"Agreement with the reference, {c['nonlinearity']}, over the common "
@@ -687,6 +756,7 @@ def main(argv=None):
          "python": platform.python_version(), "numba": numba.__version__,
          "date": time.strftime("%Y-%m-%d %H:%M:%S"), "targets_spec": TARGETS}
     sections = [("closed_loop", lambda: bench_closed_loop(reps, 1 if a.quick else 3)),
+                ("rig", lambda: bench_rig(reps, 1 if a.quick else 2)),
                 ("openloop_n2", lambda: bench_openloop_n2(reps)),
                 ("modes", lambda: bench_modes(2 if a.quick else 3)),
                 ("modes_elastica", lambda: bench_modes(2 if a.quick else 3,

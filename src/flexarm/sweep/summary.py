@@ -25,7 +25,9 @@ METRICS = (
     ("max_abs_torque_Nm", r"max |$\tau_M$| [N m]"),
     ("torque_tv_per_s", "torque TV [N m/s]"),
     ("max_abs_tip_mm", "max |u_tip| [mm]"),
-    ("rest_to_rest.residual_tip_mm", "residual tip [mm]"),
+    ("tip_vibration_mm", "tip vibration [mm]"),
+    ("residual_tip_mm", "residual tip [mm]"),
+    ("hub_error_deg", "hub error after the move [deg]"),
 )
 _WORST_BAD = 10  # diverged / failed runs written out as worst cases
 
