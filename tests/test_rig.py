@@ -243,3 +243,13 @@ def test_a_reference_the_torque_limit_cannot_follow_is_refused():
                        r"above controller.torque_limit = 1.91 N m less 0.0482\d* N m kept for "
                        r"the feedback$"):
         build(resolve(raw))
+
+
+def test_feedforward_is_planned_on_the_most_accurate_model_and_says_so(model, r2r):
+    """Issue 13: the default controller model is the "elastica" link, and the design's
+    info (written into every rig run's metrics.json under "design") names it."""
+    ctrl, info = r2r
+    assert model.nonlinearity == fa.NONLINEARITIES[0] == "elastica"
+    assert info["feedforward_model"] == "elastica"
+    assert info["feedforward_n_modes"] == 2
+    assert ctrl.info["feedforward_model"] == "elastica"

@@ -224,7 +224,10 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
                                          t_move_end=task.move_end)
     tab = ff.inverse_dynamics(model, plan.path, length, Ts, torque_limit=limit, margin=margin
                               if limit else 0.0)
-    info = {"feedforward_peak_torque_Nm": tab.info["peak_torque_Nm"],
+    # the plan is only as good as its model: say which it was (by default the controller's
+    # model is the plant's default, "elastica", the most accurate of flexarm's links)
+    info = {"feedforward_model": nonlinearity, "feedforward_n_modes": int(n_modes),
+            "feedforward_peak_torque_Nm": tab.info["peak_torque_Nm"],
             "feedforward_torque_tv_per_s": tab.info["torque_tv_per_s"],
             "plan_iterations": plan.iterations,
             "plan_residual_tip_m": [float(v) for v in plan.residual_tip],
