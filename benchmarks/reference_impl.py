@@ -31,6 +31,19 @@ def _plant_rhs(model):
     return f
 
 
+def _rk4_sample(f, x, tau, d_torque, t, h, n_sub):
+    """One sample of the held torque tau (plus the disturbance torque d_torque(t) at each
+    stage time): n_sub classical RK4 steps of size h from (t, x)."""
+    for _ in range(n_sub):
+        k1 = f(x, tau + d_torque(t))
+        k2 = f(x + 0.5 * h * k1, tau + d_torque(t + 0.5 * h))
+        k3 = f(x + 0.5 * h * k2, tau + d_torque(t + 0.5 * h))
+        k4 = f(x + h * k3, tau + d_torque(t + h))
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t += h
+    return x
+
+
 def reference_openloop(model, tau_of_t, duration, Ts, n_sub):
     f = _plant_rhs(model)
     x = model.rest_state()
@@ -79,13 +92,7 @@ def reference_closed_loop(model, controller, duration, Ts, n_sub, x0, disturbanc
         t = k * Ts
         tau = float(controller.step(t, x.copy()))
         taus[k] = tau
-        for _ in range(n_sub):
-            k1 = f(x, tau + d_torque(t))
-            k2 = f(x + 0.5 * h * k1, tau + d_torque(t + 0.5 * h))
-            k3 = f(x + 0.5 * h * k2, tau + d_torque(t + 0.5 * h))
-            k4 = f(x + h * k3, tau + d_torque(t + h))
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            t += h
+        x = _rk4_sample(f, x, tau, d_torque, t, h, n_sub)
         out[k + 1] = x
     return out, taus
 
@@ -124,12 +131,6 @@ def reference_rig_loop(model, controller, sensors, duration, Ts, n_sub, x0,
             z = z + noise[k]
         tau = float(controller.step(t, sensors.quantize(z)))
         taus[k] = held = tau
-        for _ in range(n_sub):
-            k1 = f(x, tau + d_torque(t))
-            k2 = f(x + 0.5 * h * k1, tau + d_torque(t + 0.5 * h))
-            k3 = f(x + 0.5 * h * k2, tau + d_torque(t + 0.5 * h))
-            k4 = f(x + h * k3, tau + d_torque(t + h))
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            t += h
+        x = _rk4_sample(f, x, tau, d_torque, t, h, n_sub)
         out[k + 1] = x
     return out, taus

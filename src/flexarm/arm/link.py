@@ -310,7 +310,36 @@ class QuadraticLink(Link):
         return acc_j, f2 - self.h * acc_j
 
 
-class ForeshortenedLink(Link):
+class _ConfigurationLink(Link):
+    """A link whose mass matrix depends on q: M(q) and the velocity terms c both come
+    from one ``terms(q, dth, dq)`` (the subclass's kinematics), and the dynamics from
+    them.  The bending energy beyond the modal one enters through ``curvature_terms``
+    (zero unless the subclass has it)."""
+
+    def mass(self, q) -> np.ndarray:
+        """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
+        return self.terms(q)[0]
+
+    def velocity_forces(self, q, dth, dq) -> np.ndarray:
+        """Velocity terms c of the link equations (left side): M ddg + c = Q."""
+        return self.terms(q, dth, dq)[1]
+
+    def kinetic_energy(self, q, dth, dq):
+        """The link's kinetic energy (hub, beam, payload) in J."""
+        v = np.concatenate([[dth], dq])
+        return 0.5 * (v @ self.mass(q) @ v)
+
+    def accelerations(self, q, dth, dq, f_hub):
+        """(ddtheta_J, ddq) under the hub torque ``f_hub`` (gear spring + external)."""
+        M, c = self.terms(q, dth, dq)
+        f = -c
+        f[0] += f_hub
+        f[1:] -= self.omega2 * q + self.curvature_terms(q)[1] + self.modal_c * dq
+        acc = np.linalg.solve(M, f)
+        return acc[0], acc[1:]
+
+
+class ForeshortenedLink(_ConfigurationLink):
     """``"stiffened"``: exact kinetic energy of the foreshortening kinematics and the
     bending energy of the exact curvature to fourth order (module docstring)."""
 
@@ -389,30 +418,8 @@ class ForeshortenedLink(Link):
         ck = b.c * kap * sl
         return 0.5 * (ck @ (kap * sl)), (ck * sl) @ b.d2 + (ck * kap) @ b.d1
 
-    def mass(self, q) -> np.ndarray:
-        """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
-        return self.terms(q)[0]
 
-    def velocity_forces(self, q, dth, dq) -> np.ndarray:
-        """Velocity terms c of the link equations (left side): M ddg + c = Q."""
-        return self.terms(q, dth, dq)[1]
-
-    def kinetic_energy(self, q, dth, dq):
-        """The link's kinetic energy (hub, beam, payload) in J."""
-        v = np.concatenate([[dth], dq])
-        return 0.5 * (v @ self.mass(q) @ v)
-
-    def accelerations(self, q, dth, dq, f_hub):
-        """(ddtheta_J, ddq) under the hub torque ``f_hub`` (gear spring + external)."""
-        M, c = self.terms(q, dth, dq)
-        f = -c
-        f[0] += f_hub
-        f[1:] -= self.omega2 * q + self.curvature_terms(q)[1] + self.modal_c * dq
-        acc = np.linalg.solve(M, f)
-        return acc[0], acc[1:]
-
-
-class ElasticaLink(Link):
+class ElasticaLink(_ConfigurationLink):
     r"""``"elastica"``: the beam in the angle of its tangent, exact kinematics, exact and
     quadratic bending energy (module docstring; ``docs/elastica.md`` has the derivation).
 
@@ -468,27 +475,6 @@ class ElasticaLink(Link):
         om2 = om * om
         return M, Ys.T @ (co * om2) - Yc.T @ (si * om2)
 
-    def mass(self, q) -> np.ndarray:
-        """The (n+1)x(n+1) link block of M(q), coordinates (theta_J, q)."""
-        return self.terms(q)[0]
-
-    def velocity_forces(self, q, dth, dq) -> np.ndarray:
-        """Velocity terms c of the link equations (left side): M ddg + c = Q."""
-        return self.terms(q, dth, dq)[1]
-
-    def kinetic_energy(self, q, dth, dq):
-        """The link's kinetic energy (hub, beam, payload) in J."""
-        v = np.concatenate([[dth], dq])
-        return 0.5 * (v @ self.mass(q) @ v)
-
-    def accelerations(self, q, dth, dq, f_hub):
-        """(ddtheta_J, ddq) under the hub torque ``f_hub`` (gear spring + external)."""
-        M, c = self.terms(q, dth, dq)
-        f = -c
-        f[0] += f_hub
-        f[1:] -= self.omega2 * q + self.modal_c * dq
-        acc = np.linalg.solve(M, f)
-        return acc[0], acc[1:]
 
     def spin_matrix(self) -> np.ndarray:
         r"""The coefficient C of :math:`M_{11}(q) = I_0 + q^TCq + O(q^4)` from the
