@@ -192,6 +192,35 @@ def test_the_loop_is_stable_on_many_mode_plants_and_rolls_off(model):
     assert all(abs(s["closed_decay_per_s"] - s["open_decay_per_s"]) < 0.2 for s in high)
 
 
+
+def test_the_robust_rule_counts_flexible_decay_only_and_holds_at_the_range_ends(model, r2r):
+    """The robust link-noise rule compares the loop's decay with the plant's own slowest
+    *flexible* decay.  At 0.25 kg the sampled plant's rigid-body double pole splits
+    numerically into a complex pair (Im s ~ 2e-5 rad/s, decay ~ 4e-12 /s); counted as
+    "flexible" it made the rule vacuous there and the design left the second beam mode
+    at 0.25 kg with zero damping (spectral radius 1.0000000, and diverging after ~16 s on
+    the undamped beam).  Now the own decay is the first mode's (0.044 /s) and the loop at
+    either end payload, damping 0.001, has spectral radius < 1 (measured 0.99980 and
+    0.99996 for the rest-to-rest design)."""
+    from flexarm.control import rig
+    pm = fa.ArmModel(P.replace(tip_mass=0.25, modal_damping=0.001), 2)
+    Pp, _, _ = analysis.sampled_plant(pm, TS, SensorSet.rig())
+    own = rig.own_decay(pm, Pp, TS)
+    assert 0.03 < own < 0.06                    # zeta omega_1 = 0.001 x 28.3 x ~1.5
+    assert rig.own_decay(pm, Pp, TS, damping_floor=0.001) == pytest.approx(
+        0.001 * pm.chain_frequencies()[0])
+    ctrl, info = r2r
+    assert info["link_noise_measure"] >= 1.0
+    for m in (0.15, 0.25):
+        pe = fa.ArmModel(P.replace(tip_mass=m, modal_damping=0.001), 2)
+        _, z, _ = analysis.measured_closed_loop(ctrl, pe)
+        assert np.abs(z).max() < 1.0
+
+
+def test_the_undamped_robust_rule_needs_a_damping_floor():
+    with pytest.raises(fa.ConfigError, match="robust_damping"):
+        RigRules(link_noise="robust_undamped", robust_damping=0.0)
+
 def test_rig_scenarios_meet_the_nominal_targets():
     """scenarios/rig_sine.toml and rig_rest_to_rest.toml on the nominal n = 2 plant, rig
     sensors, E(t) on (the done-when targets: sine 0.002 deg over [1, 5] s, 0.05 mm of tip

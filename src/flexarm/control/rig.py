@@ -22,10 +22,17 @@ Estimator (:mod:`flexarm.control.estimation`)
       (the lowest order that follows a ramp without lag), its driving noise by the
       "discrete white noise acceleration" rule: rms per sample = the bound of
       d^(m) of the specified disturbance, sigma_w = (M_s E/N) omega_E^m, S_w = sigma_w^2 Ts;
-    * the link's model error, a white tip force: the smallest intensity S_F for which the
-      estimator's least-damped pole below sqrt(omega_1 omega_2) is damped at least as well
-      as the regulator's (the estimate must not be the slower, less damped part of the
-      loop);
+    * the link's model error, a white tip force of intensity S_F, the smallest for which
+      (``link_noise = "robust"``, the default) the loop on the controller's model with the
+      payload at either end of ``payload_range`` and modal damping ``robust_damping``
+      decays at least as fast as that plant's own slowest flexible mode (the rigid-body
+      pair left out by frequency: :func:`own_decay`); ``"robust_undamped"``: the same
+      end plants undamped, and the loop must give them the decay
+      robust_damping x omega_1 by feedback alone (stable on TABLE I's undamped beam at
+      every payload of the range, at a cost in the n = 4 and gear-stiffness cases,
+      ``ROBUSTNESS_NOTES.md``); ``"separation"``: the estimator's least-damped pole
+      below sqrt(omega_1 omega_2) damped at least as well as the regulator's.  A rule
+      no intensity meets is refused with an error;
     * measurement filters: every channel low-passed (first order) at
       omega_f = sqrt(omega_1 omega_2), the upper edge of the regulator's band, modelled
       with white noise of the raw variance after it.
@@ -75,7 +82,7 @@ __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES
            "REFERENCE_STATES", "FEEDBACKS", "LINK_NOISE_RULES"]
 
 FILTER_RULES = ("all", "flexible", "none")
-LINK_NOISE_RULES = ("robust", "separation", "none")
+LINK_NOISE_RULES = ("robust", "robust_undamped", "separation", "none")
 REFERENCE_STATES = ("plan", "simulated")
 FEEDBACKS = ("lqg", "composite")
 
@@ -151,6 +158,10 @@ class RigRules:
         if self.link_noise not in LINK_NOISE_RULES:
             raise ConfigError(f"controller.rig.link_noise = {self.link_noise!r} is not "
                               "allowed; choose one of " + ", ".join(LINK_NOISE_RULES))
+        if self.link_noise == "robust_undamped" and not self.robust_damping > 0:
+            raise ConfigError(f"controller.rig.robust_damping = {self.robust_damping} is out "
+                              "of range for link_noise = 'robust_undamped': must be > 0 "
+                              "(it sets the decay the loop must give the undamped beam)")
         if self.filters not in FILTER_RULES:
             raise ConfigError(f"controller.rig.filters = {self.filters!r} is not allowed; "
                               "choose one of " + ", ".join(FILTER_RULES))
@@ -286,25 +297,43 @@ def _separation_measure(em0, band, Ts):
 
 
 def robustness_plants(model, rules: RigRules):
-    """The plants the robust link-noise rule keeps stable: the controller's model with
-    the payload at either end of the stated range, at the damping floor."""
+    """The plants the robust link-noise rules keep stable: the controller's model with
+    the payload at either end of the stated range, at the damping floor ("robust") or
+    undamped ("robust_undamped": TABLE I's beam has no modal damping at all)."""
     lo, hi = rules.payload_range
-    zeta = max(rules.robust_damping, 0.0)
+    zeta = 0.0 if rules.link_noise == "robust_undamped" else max(rules.robust_damping, 0.0)
     return [ArmModel(model.params.replace(tip_mass=m, modal_damping=zeta), model.n_modes,
                      model.nonlinearity) for m in (lo, hi)]
 
 
-def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts):
+def own_decay(plant_model, sampled_Phi, Ts, damping_floor=None):
+    """The plant's own slowest flexible decay rate (1/s): the least -Re s of the sampled
+    plant's poles at or above half its first flexible (free-chain) frequency.
+
+    The rigid-body pair is left out by frequency, not by ``Im s != 0``: on some plants
+    (0.25 kg) the double pole at s = 0 splits numerically into a complex pair with
+    Im s ~ 1e-5 rad/s and decay ~ 1e-12 /s, which would make any loop's decay ratio
+    enormous and the rule vacuous there.  ``damping_floor``: the decay the floor damping
+    would give the first flexible mode, zeta_floor omega_1, instead (an undamped plant
+    has no decay of its own to compare with)."""
+    w1 = float(plant_model.chain_frequencies()[0])
+    if damping_floor is not None:
+        return float(damping_floor) * w1
+    s = np.log(np.linalg.eigvals(sampled_Phi).astype(complex)) / Ts
+    return float(np.min(-s.real[np.abs(s) >= 0.5 * w1]))
+
+
+def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts, damping_floor=None):
     """The margin of the loop over the robustness plants: the least ratio of a
     closed-loop decay rate to the plant's own slowest flexible decay (>= 1: no payload of
-    the range makes the arm ring longer under the feedback than on its own)."""
+    the range makes the arm ring longer under the feedback than on its own); with
+    ``damping_floor`` (undamped plants), to the decay zeta_floor omega_1 the floor would
+    give the first mode (>= 1: the feedback alone damps every mode of either end plant
+    at least as well as the floor damps the slowest)."""
     sampled = []
     for pm in plants:
         Pp, Pg, Cp = analysis.sampled_plant(pm, Ts, em0.sensors)
-        zo = np.linalg.eigvals(Pp)
-        osc = zo[np.abs(zo.imag) > 1e-12]
-        own = float(np.min(-np.log(np.abs(osc)))) / Ts
-        sampled.append(((Pp, Pg, Cp), own))
+        sampled.append(((Pp, Pg, Cp), own_decay(pm, Pp, Ts, damping_floor)))
 
     def margin(S):
         kf = KalmanFilter.design(em0.with_tip_force(S), observable_check=False)
@@ -349,10 +378,17 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
     S_F, link_measure = 0.0, None
     if rules.link_noise == "separation":
         S_F, link_measure = _smallest(_separation_measure(em0, reg.band, Ts), zeta_reg)
-    elif rules.link_noise == "robust":
+    elif rules.link_noise in ("robust", "robust_undamped"):
+        floor = (max(rules.robust_damping, 0.0) if rules.link_noise == "robust_undamped"
+                 else None)
         S_F, link_measure = _smallest(_robust_measure(em0, reg, hub, delay, g_aw,
-                                                      robustness_plants(model, rules), Ts),
-                                      1.0)
+                                                      robustness_plants(model, rules), Ts,
+                                                      floor), 1.0)
+        if link_measure < 1.0:
+            # no link-noise intensity meets the rule: say so rather than design silently
+            raise DesignError(f"controller.rig.link_noise = {rules.link_noise!r}: no "
+                              f"link-noise intensity keeps the end payloads {rules.payload_range}"
+                              f" stable as the rule asks (margin {link_measure:.3g} < 1)")
     kf = KalmanFilter.design(em0.with_tip_force(S_F), verify=True)
     # the reference: the plan's states, or the model's own held response to the table
     x_ref = tab.x
