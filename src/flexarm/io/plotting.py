@@ -72,14 +72,25 @@ def plot_modes(modes, path, n_show: int | None = None, title: str = "") -> None:
 
 
 def plot_compare(series, path, ylabel: str, title: str = "", xlabel: str = "t [s]",
-                 step: bool = False) -> None:
-    """Several (label, t, y) curves on one axis."""
+                 step: bool = False, logy: bool = False) -> None:
+    """Several (label, t, y) curves on one axis; ``logy``: |y| on a log scale (curves
+    spanning decades, as hub errors of different designs)."""
     fig, ax = plt.subplots(figsize=(8, 3.4))
+    top = 0.0
     for label, t, y in series:
+        if logy:
+            y = np.abs(np.asarray(y, float))
+            y[y == 0] = np.nan       # no zero on a log axis
+            if np.isfinite(y).any():
+                top = max(top, float(np.nanmax(y[np.isfinite(y)])))
         if step:
             ax.step(t, y, where="post", lw=0.8, label=label)
         else:
             ax.plot(t, y, lw=0.9, label=label)
+    if logy:
+        ax.set_yscale("log")
+        if top > 0:
+            ax.set_ylim(bottom=top * 1e-7)   # seven decades below the largest value
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if title:
