@@ -6,6 +6,7 @@ after a settling window (default 1 s) so that the initial transient does not dom
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -94,20 +95,40 @@ def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) ->
     the undamped plant has no such orbit (an internal resonance) the metric is None and
     ``tip_vibration_note`` says why.
     """
-    from ..control import feedforward as ff
     from ..errors import DesignError
 
+    dt = float(np.median(np.diff(res.t)))
     model = res.model
     try:
-        orbit = ff.periodic_orbit(model, reference)
+        key = (model.params, model.n_modes, model.nonlinearity, reference, dt)
+        hash(key)
+    except TypeError:
+        key = None
+    try:
+        forced, per, t0 = (_forced_cached(*key) if key is not None
+                           else _forced(model, reference, dt))
     except DesignError as exc:
         return {"tip_vibration_mm": None, "tip_vibration_note": str(exc)}
-    T = orbit.period
-    dt = float(np.median(np.diff(res.t)))
-    per = round(T / dt)
-    if abs(per * dt - T) > 1e-9 * T:
+    if forced is None:
         return {"tip_vibration_mm": None,
                 "tip_vibration_note": "the record rate does not divide the period"}
+    w = res.t >= min(settle_time, res.t[-1])
+    idx = np.round((res.t[w] - t0) / dt).astype(int) % per
+    vib = np.abs(res.u_tip[w] - forced[idx]) * 1e3
+    return {"tip_vibration_mm": _finite(vib.max()),
+            "forced_tip_mm": _finite(np.abs(forced).max() * 1e3)}
+
+
+def _forced(model, reference, dt):
+    """(forced tip deflection over one period at the record step, samples per period,
+    the orbit's t0); (None, 0, 0) when the record step does not divide the period."""
+    from ..control import feedforward as ff
+
+    orbit = ff.periodic_orbit(model, reference)
+    T = orbit.period
+    per = round(T / dt)
+    if abs(per * dt - T) > 1e-9 * T:
+        return None, 0, 0.0
     beam = ff.HubDrivenBeam(model)
     sub = max(1, math.ceil(beam.step_for(T)[0] / per))
     run = beam.run(orbit.path, orbit.t0, orbit.t0 + T, orbit.z0, steps=per * sub)
@@ -116,12 +137,19 @@ def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) ->
     hub = orbit.path.jet(run.t[:-1:sub], 1)
     X[:, 1], X[:, nd + 1] = hub[0], hub[1]
     X[:, 2:nd], X[:, nd + 2:] = run.z[:-1:sub, :n], run.z[:-1:sub, n:]
-    forced = model.tip_deflection(X)
-    w = res.t >= min(settle_time, res.t[-1])
-    idx = np.round((res.t[w] - orbit.t0) / dt).astype(int) % per
-    vib = np.abs(res.u_tip[w] - forced[idx]) * 1e3
-    return {"tip_vibration_mm": _finite(vib.max()),
-            "forced_tip_mm": _finite(np.abs(forced).max() * 1e3)}
+    return model.tip_deflection(X), per, orbit.t0
+
+
+@functools.lru_cache(maxsize=8)
+def _forced_cached(params, n_modes, nonlinearity, reference, dt):
+    """:func:`_forced` of one plant model and reference, computed once per process (the
+    runs of one plant on one sine share it; the array is not to be written)."""
+    from ..arm import ArmModel
+
+    forced, per, t0 = _forced(ArmModel(params, n_modes, nonlinearity), reference, dt)
+    if forced is not None:
+        forced.setflags(write=False)
+    return forced, per, t0
 
 
 def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,
