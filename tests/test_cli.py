@@ -124,10 +124,8 @@ def test_divergence_reports_time_and_state(tmp_path):
     assert m["max_abs_error_deg"] is None
 
 
-def test_reproduce_quick_keys(tmp_path):
-    out = tmp_path / "res"
-    assert main(["reproduce", "--out", str(out), "--quick"]) == 0
-    m = json.loads((out / "metrics.json").read_text())
+def test_reproduce_quick_keys(quick_reproduce):
+    out, m = quick_reproduce       # tests/conftest.py: main(["reproduce", ..., "--quick"])
     for key in ("rigid.smc.max_abs_error_deg", "rigid.smc.torque_tv_per_s",
                 "rigid.fsmc.max_abs_error_deg", "rigid.fsmc.torque_tv_per_s",
                 "flexible_paper_design.status", "lqr.paper_gain", "lqr.computed_gain_corrected",

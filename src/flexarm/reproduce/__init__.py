@@ -8,6 +8,7 @@ per section of the report:
 * :mod:`.lqr`: 2, the fast subsystem's LQR;
 * :mod:`.flexible`: 3, the paper's composite on the full plant, and 4, the re-tuned one;
 * :mod:`.rest_to_rest`: 5, the rest-to-rest move;
+* :mod:`.rig`: 6, the paper's task on the rig (its sensors, estimator and feedforward);
 * :mod:`.animation`: the animations of the best runs.
 """
 
@@ -23,6 +24,7 @@ from .common import ANIMATION_FPS, PAPER, fmt
 from .flexible import flexible_section, retuned_section
 from .lqr import lqr_section
 from .rest_to_rest import rest_to_rest_section
+from .rig import rig_section
 from .rigid import modes_section, rigid_section
 
 __all__ = ["reproduce", "PAPER", "ANIMATION_FPS"]
@@ -47,6 +49,7 @@ def reproduce(out: Path, quick: bool = False) -> dict:
     runs: dict = {}
     d = retuned_section(out, dur, lines, metrics, settings, runs)
     rest_to_rest_section(out, lines, metrics, settings, d, runs)
+    rig_section(out, dur, lines, metrics, settings, runs, d)
     animation_section(out, lines, metrics, runs, ANIMATION_FPS[1 if quick else 0])
     metrics["elapsed_s"] = time.perf_counter() - t0
     write_json(out / "metrics.json", metrics)

@@ -1,0 +1,244 @@
+"""Section 6: the paper's task on the rig (issue 12, ``docs/rig.md``).
+
+The paper's two tasks, the sine 2 sin(2 pi t) from rest and a 1 rad rest-to-rest move in
+1 s, with E(t) = 20 sin t and |tau| <= 1.91 N m, on the full plant of the default model
+(n = 2), for four controllers:
+
+* the paper's composite design (section 3's run, reading the state);
+* the re-tuned composite of ``design_flexible`` (section 4's run for the sine, reading
+  the state: an idealisation, no rig measures the modal coordinates);
+* the composite on the rig's sensors: the same fuzzy SMC + fast LQR structure on a
+  Kalman filter's estimate, with the model-based feedforward (``design_rig``,
+  ``feedback="composite"``);
+* the new design, the feedforward with an LQG (``design_rig``, ``feedback="lqg"``).
+
+The rig controllers are designed on the nominal model by ``flexarm.control.rig``'s rules
+and measure with ``SensorSet.rig()`` (default resolution and noise, seed 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..arm import ArmModel, SensorSet
+from ..control import Quintic, Sine
+from ..control.rig import RigRules, RigTask, design_rig
+from ..io.plotting import plot_compare
+from ..sim import Disturbance, FlexiblePlant, run_metrics, simulate
+from ..sim.metrics import tip_vibration
+from .common import PAPER
+from .common import fmt as _fmt
+from .flexible import paper_design_on
+
+__all__ = ["rig_section", "RIG_ROWS", "R2R_DURATION"]
+
+#: the table's rows: key, label, what the controller reads
+RIG_ROWS = (("paper_design", "paper design (fuzzy SMC + LQR)", "state (ideal)"),
+            ("retuned_composite", "re-tuned composite (`design_flexible`)", "state (ideal)"),
+            ("rig_composite", "composite with estimator and feedforward", "rig sensors"),
+            ("new_design", "new design: feedforward + LQG", "rig sensors"))
+
+#: rest-to-rest run length, s: the move (1 s), then the residual window from 1.5 s
+R2R_DURATION = 3.5
+
+#: the metrics kept per row and task
+_KEEP = {"sine": ("status", "message", "max_abs_error_deg", "tip_vibration_mm",
+                  "max_abs_tip_mm", "max_abs_torque_Nm", "torque_tv_per_s"),
+         "rest_to_rest": ("status", "message", "residual_tip_mm", "hub_error_deg",
+                          "max_abs_error_deg", "max_abs_torque_Nm", "torque_tv_per_s")}
+
+
+def _toml_safe(v):
+    """A design's info as TOML can hold it: numbers, strings, flat lists, tables."""
+    if isinstance(v, dict):
+        return {str(k): s for k, x in v.items() if (s := _toml_safe(x)) is not None}
+    if isinstance(v, (bool, int, float, str)):
+        return v if not isinstance(v, float) or np.isfinite(v) else str(v)
+    if isinstance(v, (np.integer, np.floating)):
+        return _toml_safe(v.item())
+    if isinstance(v, (list, tuple, np.ndarray)):
+        items = [_toml_safe(x) for x in np.asarray(v, dtype=object).ravel().tolist()]
+        return items if items and all(isinstance(x, (int, float, str)) for x in items) \
+            and len({type(x) for x in items}) == 1 else None
+    return None
+
+
+def _row(m, kind, reads):
+    out = {k: m.get(k) for k in _KEEP[kind]}
+    out["reads"] = reads
+    return out
+
+
+def _sensor_settings(sensors):
+    """The [sensors] table of a scenario with these channels."""
+    def spec(c):
+        out = {"noise_std": c.noise_std}
+        if c.kind.endswith("_encoder"):
+            out["counts_per_rev"] = c.counts_per_rev
+        if c.kind == "strain_gauge":
+            out["position"] = c.position
+        return out
+    return {"channels": [c.kind for c in sensors.channels],
+            **{c.kind: spec(c) for c in sensors.channels},
+            "delay": sensors.delay, "seed": sensors.seed}
+
+
+_TASK_FIELDS = {"sine": ("kind", "duration", "amplitude", "frequency"),
+                "rest_to_rest": ("kind", "duration", "start", "end", "t0", "move_duration")}
+
+
+def _rig_runs(model, sensors, task, rules, dist, kind):
+    """The two rig designs on one task: {key: (result, metrics row, info)}."""
+    out = {}
+    for key, feedback in (("rig_composite", "composite"), ("new_design", "lqg")):
+        ctrl, info = design_rig(model, sensors, task, rules, feedback)
+        res = simulate(FlexiblePlant(model), ctrl, task.duration, dist)
+        m = run_metrics(res, 1.0, ctrl.reference, with_tip_vibration=kind == "sine")
+        out[key] = (res, _row(m, kind, "rig sensors"), info)
+    return out
+
+
+def rig_section(out, dur, lines, metrics, settings, runs, d):
+    """Section 6. ``runs`` and ``d``: section 4's runs and design (the re-tuned composite's
+    sine is reused, not run again); section 3's paper-design metrics are reused too."""
+    model = ArmModel(n_modes=PAPER["n_modes"])
+    sensors = SensorSet.rig()
+    rules = RigRules()
+    dist = Disturbance(PAPER["disturbance_amplitude"], PAPER["disturbance_frequency"],
+                       entry="acceleration")
+    sine = Sine(PAPER["reference_amplitude"], PAPER["reference_frequency"])
+    tasks = {"sine": RigTask.sine(sine.amplitude, sine.frequency, dur),
+             "rest_to_rest": RigTask.rest_to_rest(0.0, 1.0, 0.0, 1.0, R2R_DURATION)}
+    quintic = Quintic(0.0, 1.0, 0.0, 1.0)
+    rows: dict = {"sine": {}, "rest_to_rest": {}}
+    curves: dict = {"sine": [], "rest_to_rest": []}
+    design_info: dict = {}
+
+    # the paper's design: section 3's sine run; the move run the same way (no limit)
+    paper = metrics.get("flexible_paper_design", {})
+    rows["sine"]["paper_design"] = _row(paper, "sine", "state (ideal)")
+    res, _ = paper_design_on(model, R2R_DURATION, quintic)
+    rows["rest_to_rest"]["paper_design"] = _row(run_metrics(res, 1.0, quintic),
+                                                "rest_to_rest", "state (ideal)")
+    # the re-tuned composite: section 4's sine run (it starts on the reference)
+    sine_run = next((r for lab, r, _ in runs.get("sine", ()) if lab == "re-tuned composite"),
+                    None)
+    if sine_run is not None and d is not None and d.stable:
+        m = run_metrics(sine_run, 1.0)
+        if sine_run.success:
+            m.update(tip_vibration(sine_run, sine, 1.0))
+        rows["sine"]["retuned_composite"] = _row(m, "sine", "state (ideal)")
+        curves["sine"].append(("re-tuned composite (state)", sine_run))
+        res = simulate(FlexiblePlant(model), d.composite(model, quintic), R2R_DURATION, dist)
+        rows["rest_to_rest"]["retuned_composite"] = _row(run_metrics(res, 1.0, quintic),
+                                                         "rest_to_rest", "state (ideal)")
+        curves["rest_to_rest"].append(("re-tuned composite (state)", res))
+    else:
+        for kind in rows:
+            rows[kind]["retuned_composite"] = {"status": "no_stable_R", "reads": "state (ideal)"}
+    # the two designs on the rig's sensors
+    for kind, task in tasks.items():
+        rr = _rig_runs(model, sensors, task, rules, dist, kind)
+        for key, (res, row, info) in rr.items():
+            rows[kind][key] = row
+            design_info.setdefault(kind, {})[key] = _toml_safe(info)
+            label = "composite, estimator + feedforward" if key == "rig_composite" \
+                else "new design (LQG)"
+            curves[kind].append((label, res))
+
+    new = {k: rows[k]["new_design"] for k in rows}
+    metrics["rig"] = {
+        "sine": {**{k: new["sine"].get(k) for k in ("status", "max_abs_error_deg",
+                                                     "tip_vibration_mm", "max_abs_torque_Nm",
+                                                     "torque_tv_per_s")},
+                 **rows["sine"]},
+        "rest_to_rest": {**{k: new["rest_to_rest"].get(k)
+                            for k in ("status", "residual_tip_mm", "hub_error_deg",
+                                      "max_abs_torque_Nm", "torque_tv_per_s")},
+                         **rows["rest_to_rest"]},
+        "controller_model": {"nonlinearity": model.nonlinearity, "n_modes": model.n_modes,
+                             "tip_mass_kg": model.params.tip_mass},
+        "design_seconds": {kind: {key: design_info[kind][key].get("design_seconds")
+                                  for key in design_info[kind]} for kind in design_info}}
+    settings["rig"] = {
+        "plant": {"kind": "flexible", "nonlinearity": model.nonlinearity,
+                  "n_modes": model.n_modes},
+        "controller_model": {"nonlinearity": model.nonlinearity, "n_modes": model.n_modes,
+                             "tip_mass": model.params.tip_mass},
+        "sensors": _sensor_settings(sensors),
+        "disturbance": {"amplitude": dist.amplitude, "frequency": dist.frequency,
+                        "entry": dist.entry},
+        "tasks": {k: {f: getattr(t, f) for f in _TASK_FIELDS[k]} for k, t in tasks.items()},
+        "rules": _toml_safe(dataclasses.asdict(rules)),
+        "settle_time": 1.0, "residual_window_from_s": tasks["rest_to_rest"].move_end + 0.5,
+        "design": design_info}
+
+    _figures(out, curves)
+    _report(lines, rows, model, tasks)
+
+
+def _figures(out, curves):
+    s = curves["sine"]
+    plot_compare([(lab, r.t, np.degrees(r.error)) for lab, r in s], out / "rig_sine_error.png",
+                 r"$|\theta_J - \theta^*|$ [deg]",
+                 "The paper's sine on the rig: hub error (log scale)", logy=True)
+    m = curves["rest_to_rest"]
+    plot_compare([(lab, r.t, np.degrees(r.error)) for lab, r in m],
+                 out / "rig_rest_to_rest_error.png", r"$|\theta_J - \theta^*|$ [deg]",
+                 "Rest-to-rest on the rig: hub error (log scale)", logy=True)
+    plot_compare([(lab, r.t, 1e3 * r.u_tip) for lab, r in m],
+                 out / "rig_rest_to_rest_tip.png", r"$|u_{tip}|$ [mm]",
+                 "Rest-to-rest on the rig: tip deflection (log scale)", logy=True)
+
+
+def _report(lines, rows, model, tasks):
+    lines += [
+        "## 6. The paper's task on the rig", "",
+        f"Full nonlinear plant (`{model.nonlinearity}`, n = {model.n_modes}), "
+        "E(t) = 20 sin t rad/s^2 (acceleration entry), |tau| <= 1.91 N m, Ts = 1 ms. "
+        f"Sine: 2 sin(2 pi t) rad, {tasks['sine'].duration:g} s, errors for t >= 1 s; "
+        f"rest-to-rest: 1 rad in 1 s, {tasks['rest_to_rest'].duration:g} s, residual tip "
+        "and hub error for t >= 1.5 s. Tip vibration: the tip deflection minus the plant's "
+        "own periodic forced deflection under exact hub tracking (about 16 cm at the sine's "
+        "79 rad/s^2; that part is physics). The rig designs (`flexarm.control.rig`, "
+        "`docs/rig.md`) measure with the rig's four sensors at their default resolution and "
+        "noise (motor encoder 2^17 and joint encoder 2^20 counts/rev, root strain gauge "
+        "1 microstrain rms, tip accelerometer 0.01 m/s^2 rms; seed 0). Their feedforward "
+        f"and Kalman filter are designed on the controller's model, the nominal "
+        f"`{model.nonlinearity}` n = {model.n_modes} arm with a "
+        f"{model.params.tip_mass:g} kg payload (here the plant's own model); the "
+        "rest-to-rest path is planned on the five Chebyshev payloads of 0.15-0.25 kg.", "",
+        "| controller | reads | sine: max abs e [deg] | tip vibration [mm] | peak tau [N m] "
+        "| torque TV [N m/s] | move: residual tip [mm] | hub error [deg] | peak tau [N m] "
+        "| torque TV [N m/s] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, label, _ in RIG_ROWS:
+        s, r = rows["sine"][key], rows["rest_to_rest"][key]
+        ideal = " *" if "ideal" in s.get("reads", "") else ""
+
+        def cell(row, k):
+            if row.get("status") != "ok":
+                return row.get("status", "not run") if k in ("max_abs_error_deg",
+                                                             "residual_tip_mm") else "-"
+            return _fmt(row.get(k))
+        lines.append(f"| {label}{ideal} | {s.get('reads')} | "
+                     f"{cell(s, 'max_abs_error_deg')} | {cell(s, 'tip_vibration_mm')} | "
+                     f"{cell(s, 'max_abs_torque_Nm')} | {cell(s, 'torque_tv_per_s')} | "
+                     f"{cell(r, 'residual_tip_mm')} | {cell(r, 'hub_error_deg')} | "
+                     f"{cell(r, 'max_abs_torque_Nm')} | {cell(r, 'torque_tv_per_s')} |")
+    lines += [
+        "",
+        "\\* An idealisation: these controllers read the simulated state, modal "
+        "coordinates included, which no rig measures. The paper design's rows are section "
+        "3's controller (no torque limit, as there); on the sine the run is section 3's own. "
+        "The re-tuned composite's sine is section 4's run, which starts on the reference "
+        "(the others start from rest); its move starts from rest.", "",
+        "Targets of the new design (issue 12, nominal payload): sine max abs e <= 0.002 deg, "
+        "tip vibration <= 0.05 mm, peak torque <= 0.5 N m, torque TV <= 30 N m/s; move "
+        "residual tip <= 0.02 mm, hub error <= 0.002 deg, torque TV <= 30 N m/s. Off the "
+        "nominal payload, and on a plant with more modes, see `docs/rig.md` (robustness, "
+        "including what does not hold).", "",
+        "![sine error](rig_sine_error.png)",
+        "![move error](rig_rest_to_rest_error.png)", "![move tip](rig_rest_to_rest_tip.png)",
+        ""]
