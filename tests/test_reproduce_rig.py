@@ -9,6 +9,7 @@ import tomllib
 
 import pytest
 
+from flexarm.arm import NONLINEARITIES
 from flexarm.reproduce.rig import RIG_ROWS
 
 KEYS = ("rig.sine.max_abs_error_deg", "rig.sine.tip_vibration_mm", "rig.sine.torque_tv_per_s",
@@ -55,10 +56,11 @@ def test_rig_table_rows_settings_and_figures(quick_reproduce):
     for task in ("sine", "rest_to_rest"):
         for key, _, reads in RIG_ROWS:
             assert m["rig"][task][key]["reads"] == reads
-    assert m["rig"]["controller_model"]["nonlinearity"] == "elastica"
+    default = NONLINEARITIES[0]          # the feedforward's model: the default link model
+    assert m["rig"]["controller_model"]["nonlinearity"] == default
     report = (out / "report.md").read_text()
     section = report[report.index("## 6. The paper's task on the rig"):]
-    assert "idealisation" in section and "`elastica` n = 2" in section
+    assert "idealisation" in section and f"`{default}` n = 2" in section
     for _, label, _ in RIG_ROWS:
         assert label in section
     for fig in ("rig_sine_error.png", "rig_rest_to_rest_error.png",
