@@ -168,3 +168,30 @@ def test_tip_vibration_metric_on_the_feedforward_run(model, sine_plan):
     r2 = fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop(bare.t, bare.tau, model), 5.0,
                      x0=x0)
     assert run_metrics(r2, 1.0, SINE, with_tip_vibration=True)["tip_vibration_mm"] > 1.0
+
+
+def test_linear_chord_jacobian_gives_the_forward_difference_plan(model, monkeypatch):
+    """The rest-to-rest plan solved with the linear beams' closed-form Jacobian (the
+    default) and with the forward-difference one: the same path (coefficients to 1e-7 of
+    their size; both stop at 1e-10 of the first residual), the first with about a fifth
+    of the beam integrations (on the 5-payload plan of the rig: 9 iterations, about 50
+    runs against 230; 0.77 s against 3.4 s)."""
+    pay = ff.chebyshev_payloads(0.15, 0.25, 3)
+    models = [model.with_params(tip_mass=float(m)) for m in pay]
+    fast = ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
+    calls = {"n": 0}
+    run = ff.HubDrivenBeam.run_jets
+
+    def counted(self, *a, **k):
+        calls["n"] += 1
+        return run(self, *a, **k)
+
+    monkeypatch.setattr(ff.HubDrivenBeam, "run_jets", counted)
+    ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
+    n_fast = calls["n"]
+    calls["n"] = 0
+    monkeypatch.setattr(ff, "_linear_end_jacobian", lambda *a: None)
+    slow = ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
+    scale = np.abs(slow.coefficients).max()
+    assert np.abs(fast.coefficients - slow.coefficients).max() < 1e-7 * scale
+    assert n_fast < 0.5 * calls["n"]

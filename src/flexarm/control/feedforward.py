@@ -489,12 +489,15 @@ def _linear_orbit_guess(beam, path, t0):
     return np.concatenate([g * np.sin(ph), g * w * np.cos(ph)])
 
 
-def _newton(residual, x0, jac_step, tol, max_iter, what):
+def _newton(residual, x0, jac_step, tol, max_iter, what, jacobian=None):
     """Newton with a forward-difference Jacobian and step halving; (x, r, its, rel).
 
     The Jacobian is kept while each step cuts the residual at least fivefold (a chord
     method): the residuals here are nearly linear in the unknowns, and a Jacobian costs
-    one integration per unknown (and per design model).
+    one integration per unknown (and per design model).  ``jacobian``, if given, is a
+    cheap approximate Jacobian tried first (the linearised model's, exact for an affine
+    residual); once a step with it fails to cut the residual fivefold, the
+    forward-difference one takes over.
     """
     x = np.array(x0, float)
     r = residual(x)
@@ -502,6 +505,8 @@ def _newton(residual, x0, jac_step, tol, max_iter, what):
     it = 0
     J = None
     while it < max_iter and np.linalg.norm(r) > tol * r0:
+        if J is None and jacobian is not None:
+            J, jacobian = jacobian, None      # used until it stops paying
         if J is None:
             J = np.empty((r.size, x.size))
             for j in range(x.size):
@@ -687,6 +692,39 @@ def _check_models(models):
     return models
 
 
+def _linear_end_jacobian(beams, W, t, terms):
+    r"""d(residual)/dc of the hub-held *linear* beams: the Jacobian of :func:`_plan`'s
+    residual for the linear model, in closed form.
+
+    With the hub prescribed, each mode of the linear beam is an oscillator
+    :math:`\ddot q_i + c_i\dot q_i + \omega_i^2 q_i = -h_i\ddot\theta`, so the end state
+    is a Duhamel integral of the term's hub acceleration, here by Simpson's rule on the
+    planning grid (odd, uniform).  The nonlinear models differ from it by the centrifugal
+    stiffening (dtheta^2 against omega_1^2, about 1 % on a 1 rad / 1 s move) and the
+    geometry, so as the chord Jacobian of Newton it gains about two digits a step at no
+    integration cost, where the forward-difference one costs one integration per unknown
+    and design model.
+    """
+    tau = t[-1] - t
+    wts = np.full(t.size, 2.0)
+    wts[1::2] = 4.0
+    wts[0] = wts[-1] = 1.0
+    wts *= (t[1] - t[0]) / 3.0
+    A = terms[:, 2, :] * wts                       # hub accelerations, weighted
+    rows = []
+    for b, w in zip(beams, W, strict=True):
+        om = b.omega_beam[:, None]
+        zeta = np.asarray(b.model.modal_c, float)[:, None] / (2.0 * om)
+        od = om * np.sqrt(1.0 - zeta**2)
+        decay = np.exp(-zeta * om * tau)
+        g = decay * np.sin(od * tau) / od
+        gd = decay * (np.cos(od * tau) - zeta * om / od * np.sin(od * tau))
+        h = np.asarray(b.model.modes.coupling, float)[:, None]
+        z = np.vstack([-h * (g @ A.T), -h * (gd @ A.T)])
+        rows.append(w[:, None] * z)
+    return np.vstack(rows)
+
+
 def _tip_amplitude(model, dz):
     """Tip amplitude of the free vibration an end-state mismatch dz = (dq, ddq) leaves."""
     n = model.n_modes
@@ -724,7 +762,8 @@ def _plan(models, start_piece, end_piece, ta, tb, targets, label, tol=1e-10, max
                                for b, zt, w in zip(beams, targets, W, strict=True)])
 
     c, r, it, _ = _newton(R, np.zeros(len(piece0.terms)), np.full(len(piece0.terms), 1e-4),
-                          tol, max_iter, label)
+                          tol, max_iter, label,
+                          jacobian=_linear_end_jacobian(beams, W, t, terms))
     res_tip = []
     for i, (mdl, w) in enumerate(zip(models, W, strict=True)):
         dz = r[i * w.size:(i + 1) * w.size] / w
