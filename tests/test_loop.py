@@ -330,3 +330,34 @@ def test_sensor_quantization_in_compiled_loop():
     c = simulate(FlexiblePlant(MODEL), ctrl, 0.3)
     np.testing.assert_allclose(a.y, b.y, rtol=1e-12, atol=1e-12)
     assert np.abs(a.y - c.y).max() > 1e-4  # quantisation changes the loop
+
+
+def test_a_python_controller_run_is_measured_against_its_reference():
+    """A plain-Python controller (sample_time, reset, step and a flexarm reference) runs
+    through the Python loop; its run records the reference as the compiled loop does, so
+    the metrics measure it (they once saw zeros, and a 115 deg error)."""
+    import flexarm as fa
+    from flexarm.control.laws import ComputedTorque
+    from flexarm.sim.metrics import run_metrics
+
+    model = fa.ArmModel(n_modes=2)
+    law = ComputedTorque(model, fa.Sine(0.2, 0.5))
+
+    class Plain:
+        sample_time = law.sample_time
+        reference = law.reference
+
+        def reset(self):
+            law.reset()
+
+        def step(self, t, z):
+            return law.step(t, z)
+
+    plant = fa.RigidPlant(model)
+    ref_run = fa.simulate(plant, law, 1.0)
+    py_run = fa.simulate(plant, Plain(), 1.0)
+    np.testing.assert_array_equal(py_run.ref, ref_run.ref)
+    np.testing.assert_allclose(py_run.y, ref_run.y, rtol=0, atol=1e-12)
+    m_py, m_c = run_metrics(py_run, 0.5), run_metrics(ref_run, 0.5)
+    assert m_py["max_abs_error_deg"] == pytest.approx(m_c["max_abs_error_deg"], rel=1e-9)
+    assert m_py["max_abs_error_deg"] < 1.0

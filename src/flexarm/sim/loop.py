@@ -121,6 +121,10 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
                               f"the plant has {model.n_modes}; use the same model.n_modes "
                               "(or the rig's sensors and an estimator)")
         rp, rtab = controller.reference.kernel()
+    elif has_ref and callable(getattr(reference, "kernel", None)):
+        # a Python controller with one of flexarm's references: record it as the
+        # compiled loop does (the metrics measure the run against it)
+        rp, rtab = reference.kernel()
     else:
         rp, rtab = np.array([0.0, 0, 0, 0, 0]), np.zeros((2, 4))
     if isinstance(controller, _Compiled) and not force_python:
