@@ -107,3 +107,34 @@ def test_feedforward_tables_and_the_delay():
     assert np.all(per[51:] == tff[-1])          # the table holds its last row
     with pytest.raises(fa.ConfigError, match="the controller reads"):
         fa.simulate(fa.FlexiblePlant(model), c, 0.01, sensor=SensorSet.rig())
+
+
+def test_a_scenario_runs_a_python_control_design_from_a_file(rig, tmp_path):
+    """[controller] type = "statespace" reads a .npz (A, B, C, D, dt, input_labels) that a
+    python-control design was saved to, and runs it behind the scenario's [sensors]: the
+    same torques as the same system built in Python; bad files get one-line errors."""
+    from flexarm.scenario import build, resolve
+
+    model, sensors, ctrl, res, (Ac, Bc, Bw, Cc, Dc) = rig
+    labels = sensors.labels()
+    B = np.column_stack([Bc, Bw])
+    D = np.column_stack([Dc, [0.0]])
+    np.savez(tmp_path / "lqg.npz", A=Ac, B=B, C=Cc, D=D, dt=TS,
+             input_labels=np.array(labels + ["tau"]))
+    raw = {"controller": {"type": "statespace", "file": "lqg.npz", "torque_limit": 1.91},
+           "sensors": {"ideal": False, "seed": 3},
+           "simulation": {"duration": 0.5, "theta_J0": 0.02}}
+    sc = build(resolve(raw, tmp_path))
+    r2 = sc.run()
+    np.testing.assert_array_equal(r2.tau[:-1], res.tau[:r2.tau.size - 1])
+    np.savez(tmp_path / "bad.npz", A=Ac, B=B, C=Cc)
+    raw["controller"]["file"] = "bad.npz"
+    with pytest.raises(fa.ConfigError, match=r"controller.file = .*has no array 'D'"):
+        build(resolve(raw, tmp_path))
+    np.savez(tmp_path / "dt.npz", A=Ac, B=B, C=Cc, D=D, dt=2 * TS)
+    raw["controller"]["file"] = "dt.npz"
+    with pytest.raises(fa.ConfigError, match="differs from controller.sample_time"):
+        build(resolve(raw, tmp_path))
+    raw["controller"]["file"] = "missing.npz"
+    with pytest.raises(fa.ConfigError, match="cannot be read"):
+        build(resolve(raw, tmp_path))

@@ -29,6 +29,7 @@ from .control import (
     Sine,
     TableReference,
 )
+from .control.lti import LinearController
 from .control.references import read_csv_columns
 from .control.rig import (
     FEEDBACKS,
@@ -60,7 +61,7 @@ __all__ = ["Scenario", "load_scenario", "resolve", "resolve_model", "build"]
 SLOW_TYPES = ("smc", "fsmc", "pd", "computed_torque")
 #: "none" is zero motor torque: what a scenario without a [controller] table runs;
 #: "rig" the measurement-feedback design of flexarm.control.rig (docs/rig.md)
-CONTROLLER_TYPES = ("none", "openloop") + SLOW_TYPES + ("composite", "rig")
+CONTROLLER_TYPES = ("none", "openloop") + SLOW_TYPES + ("composite", "rig", "statespace")
 
 # --- schema: key -> (kind, default, low, high); kind in num, int, str, bool, list, any ----
 _NUM = "num"
@@ -132,6 +133,7 @@ SLOW_KEYS = {
            "feedforward": (_BOOL, False, None, None)},
     "computed_torque": {"kp": (_NUM, 400.0, 0.0, 1e12), "kd": (_NUM, 40.0, 0.0, 1e12)},
     "openloop": {"torque_file": (_STR, "", None, None)},
+    "statespace": {"file": (_STR, "", None, None)},
     "none": {},
 }
 FAST_KEYS = {"gain": (_STR, "lqr", None, None), "Q": (_LIST, [100.0, 10.0, 10.0, 10.0], None, None),
@@ -395,6 +397,11 @@ def _resolve_controller(craw, base_dir, out):
                               "controller.type = 'rig': it needs a sine (started from rest "
                               "onto its periodic orbit) or a quintic (a planned rest-to-rest "
                               "move between the same angles in the same time)")
+    if typ == "statespace":
+        if not res["file"]:
+            raise ConfigError("controller.file must name a .npz with the arrays A, B, C, D "
+                              "of a discrete controller (numpy.savez)")
+        res["file"] = str((base_dir / res["file"]).resolve())
     if typ == "openloop":
         if not res["torque_file"]:
             raise ConfigError("controller.torque_file must name a CSV with columns t, tau")
@@ -534,6 +541,42 @@ def _rig(c, ref, duration, cmodel, sensor):
     return controller
 
 
+def _statespace(c, cmodel, sensor):
+    """A user's discrete LTI controller (e.g. designed in python-control) from a .npz.
+
+    The file holds ``A``, ``B``, ``C``, ``D`` and optionally ``dt`` (it must then be
+    ``controller.sample_time``) and ``input_labels`` (the measurement channels, and an
+    optional last ``"tau"``); see :meth:`flexarm.control.lti.LinearController.from_statespace`.
+    """
+    import control
+
+    path = c["file"]
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"controller.file = {path!r} cannot be read as a .npz: "
+                          f"{exc}") from None
+    missing = [k for k in ("A", "B", "C", "D") if k not in arrays]
+    if missing:
+        raise ConfigError(f"controller.file = {path!r} has no array {missing[0]!r}: it "
+                          "needs A, B, C, D (and optionally dt, input_labels)")
+    Ts = c["sample_time"]
+    if "dt" in arrays and not math.isclose(float(arrays["dt"]), Ts, rel_tol=1e-9):
+        raise ConfigError(f"controller.file's dt = {float(arrays['dt']):g} s differs from "
+                          f"controller.sample_time = {Ts:g} s")
+    try:
+        A, B, C, D = (np.atleast_2d(np.asarray(arrays[k], float)) for k in "ABCD")
+        labels = [str(v) for v in arrays["input_labels"]] if "input_labels" in arrays \
+            else None
+        sys = control.ss(A, B, C, D, Ts, inputs=labels)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"controller.file = {path!r} is not a state space: "
+                          f"{str(exc).splitlines()[0]}") from None
+    return LinearController.from_statespace(sys, cmodel, sensor,
+                                            torque_limit=c["torque_limit"] or None)
+
+
 def build(settings: dict) -> Scenario:
     """Objects from resolved settings (fills the designed fuzzy gains into ``settings``)."""
     st = settings
@@ -554,7 +597,7 @@ def build(settings: dict) -> Scenario:
     elif c["type"] == "openloop":
         cols = read_csv_columns(c["torque_file"], "controller.torque_file", ("t", "tau"))
         controller = OpenLoop(cols["t"], cols["tau"], cmodel, Ts, limit)
-    elif c["type"] == "rig":
+    elif c["type"] in ("rig", "statespace"):
         controller = None       # after the sensors, below
     elif c["type"] == "composite":
         slow = _slow(c["slow_type"], c["slow"], cmodel, reference, Ts, None)
@@ -591,6 +634,8 @@ def build(settings: dict) -> Scenario:
         sensor = SensorSet.from_settings(st["sensors"])
     if c["type"] == "rig":
         controller = _rig(c, st["reference"], sim["duration"], cmodel, sensor)
+    elif c["type"] == "statespace":
+        controller = _statespace(c, cmodel, sensor)
     integrator = make_integrator(sim["integrator"] or default_integrator_name(nl, plant.rigid),
                                  sim["omega_h"])
     return Scenario(st, model, cmodel, plant, controller, disturbance, integrator,
