@@ -16,8 +16,8 @@ def animation_section(out, lines, metrics, runs, fps):
               f"The arm as simulated (deflection to scale, {fps:g} frames per second, real "
               "time), drawn by `flexarm animate` from the model's own deflected shape: hub, "
               "beam, payload, the rigid reference line at theta* (dashed), the tip's recent "
-              "path, and the hub error and torque so far. Each shows the run of its section "
-              "with the best score.", ""]
+              "path, and the hub error and torque so far. Each shows the best-scoring run of "
+              "its task over sections 4 to 6.", ""]
     metrics["animations"] = {}
     for key, name, score in (("sine", "paper sinusoid, full plant", "max abs e [deg]"),
                              ("rest_to_rest", "rest-to-rest move", "residual tip [mm]")):

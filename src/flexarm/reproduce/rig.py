@@ -147,6 +147,9 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
             label = "composite, estimator + feedforward" if key == "rig_composite" \
                 else "new design (LQG)"
             curves[kind].append((label, res))
+            # candidates for the section's animations (the best run of each task is drawn)
+            score = row.get("max_abs_error_deg" if kind == "sine" else "residual_tip_mm")
+            runs.setdefault(kind, []).append((f"{label}, rig sensors", res, score))
 
     new = {k: rows[k]["new_design"] for k in rows}
     metrics["rig"] = {
