@@ -112,17 +112,24 @@ def test_exaggerate_scales_the_modal_amplitudes(run):
         a.close()
 
 
-@pytest.mark.parametrize("nl", [nl for nl in NONLINEARITIES if nl != "elastica"])
-def test_beam_position_is_deflection_plus_foreshortening(nl):
-    model = ArmModel(n_modes=3, nonlinearity=nl)
+def _bent_states_and_beam(model):
+    """Two bent states of a 3-mode model (hub at 0.4 and -2 rad, 3 cm modal amplitudes),
+    9 stations along the beam and the beam's drawn points there, (2, 9, 2); its last
+    station is the model's tip position, to rounding."""
     rng = np.random.default_rng(3)
     x = np.stack([model.rest_state(th) for th in (0.4, -2.0)])
     x[:, model.layout.q] = rng.normal(scale=0.03, size=(2, 3))
-    L = model.params.length
-    xs = np.linspace(0.0, L, 9)
+    xs = np.linspace(0.0, model.params.length, 9)
     pts = model.beam_position(x, xs)
     assert pts.shape == (2, 9, 2)
     np.testing.assert_allclose(pts[:, -1], model.tip_position(x), rtol=0, atol=1e-14)
+    return x, xs, pts
+
+
+@pytest.mark.parametrize("nl", [nl for nl in NONLINEARITIES if nl != "elastica"])
+def test_beam_position_is_deflection_plus_foreshortening(nl):
+    model = ArmModel(n_modes=3, nonlinearity=nl)
+    x, xs, pts = _bent_states_and_beam(model)
     for k in range(2):
         th, q = x[k, 1], x[k, model.layout.q]
         # back in the hub frame: axial x + s(x), transverse u(x) = model.deflection
@@ -143,14 +150,8 @@ def test_elastica_beam_position_integrates_the_tangent():
     at 3 cm modal amplitudes) to 1e-9 m; its last station is tip_position (to rounding),
     and deflection() is its transverse part."""
     model = ArmModel(n_modes=3, nonlinearity="elastica")
-    rng = np.random.default_rng(3)
-    x = np.stack([model.rest_state(th) for th in (0.4, -2.0)])
-    x[:, model.layout.q] = rng.normal(scale=0.03, size=(2, 3))
+    x, xs, pts = _bent_states_and_beam(model)
     L = model.params.length
-    xs = np.linspace(0.0, L, 9)
-    pts = model.beam_position(x, xs)
-    assert pts.shape == (2, 9, 2)
-    np.testing.assert_allclose(pts[:, -1], model.tip_position(x), rtol=0, atol=1e-14)
     s = np.linspace(0.0, L, 20001)
     for k in range(2):
         th, q = x[k, 1], x[k, model.layout.q]
