@@ -376,3 +376,22 @@ def test_etd4_holds_the_energy_of_a_released_beam():
     assert res.success and res.substeps == 3
     E = np.array([ELASTICA.energy(y) for y in res.y])
     assert np.abs(E / E[0] - 1.0).max() < 1e-3
+
+
+@pytest.mark.parametrize("force_python", [False, True])
+def test_etd4_freezes_once_per_sample_whatever_the_record_rate(force_python):
+    """A record rate above the sample rate splits each sample into several stepper calls;
+    ETD4's linear part stays the one frozen at the sample's start, so the states at the
+    samples are those of a 1 kHz record, to the bit (it was re-frozen at every record
+    instant, and the trajectory then depended on the recorder)."""
+    import flexarm as fa
+
+    model = fa.ArmModel(n_modes=2)
+    plant = fa.FlexiblePlant(model)
+    law = fa.design_flexible(model, 1e-3).composite(model, fa.Sine(2.0, 1.0))
+    x0 = model.rest_state()
+    x0[model.layout.dtheta_J] = 4 * np.pi
+    x0[model.layout.dtheta_M] = 400 * np.pi
+    runs = [fa.simulate(plant, law, 0.05, x0=x0, integrator=ETD4(), recorder=fa.Recorder(r),
+                        force_python=force_python) for r in (1000.0, 3000.0)]
+    np.testing.assert_array_equal(runs[1].y[::3], runs[0].y)

@@ -507,7 +507,9 @@ def rhs(t, x, tau_m, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex, ez,
 # top half is identically zero (A's top rows are [0 I], the rates), so only the bottom
 # half, nd = n + 2 values per stage, is stored and multiplied: about 3 ns^2 + 6 ns nd
 # multiply-adds per step besides the four RHS evaluations (400 at n = 2).
-METHOD_RK4, METHOD_ETD4 = 0, 1
+# METHOD_ETD4 freezes ETD4's linear part at the call's first stage; METHOD_ETD4_KEEP steps
+# on with the part frozen earlier in the same sample (a sample split at record instants)
+METHOD_RK4, METHOD_ETD4, METHOD_ETD4_KEEP = 0, 1, 2
 # indices into ``etd``: A, e^{Ah}, e^{Ah/2}, (h/2) phi_1(Ah/2) and the three weights
 EX_A, EX_E, EX_E2, EX_P, EX_F1, EX_F2, EX_F3 = range(7)
 #: rows of the steppers' ``work`` array
@@ -715,12 +717,19 @@ def etd_finish(etd, x, work, nw, nd):
         x[i] = work[4, i]
 
 
+# One stepper per plant kind, each with its RHS inlined at its one call site.  They are
+# copies on purpose: a branch between kinds in the stage loop ran 3.5x slower; numba cannot
+# cache steppers made per kind from a closure (numba#6264) and re-dispatches a
+# numba.literally kind on every call; and the loop shared through inline="always" helpers
+# (stage point, ETD remainder, finish) ran the stiffened RK4 closed loop at 82x real time
+# against 206x for these copies (measured side by side).
 @njit(cache=True, error_model="numpy")
 def steps_stiffened(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C, pm, pphi, pD,
                     pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
     nd = mode_count(h, nm) + 2
     xt = work[4]
-    etd_on = method == METHOD_ETD4
+    etd_on = method != METHOD_RK4
+    freeze = method == METHOD_ETD4
     for s in range(nsteps + (1 if end_rhs else 0)):
         for st in range(4):  # one call site: the RHS is inlined once
             if etd_on and st > 0:
@@ -733,7 +742,7 @@ def steps_stiffened(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
             if s == nsteps:
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
-                if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
+                if freeze and s == 0 and st == 0:   # A frozen at x: M(q)'s factor in wk
                     etd_freeze(int(sp[SP_KIND]), x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
@@ -750,7 +759,8 @@ def steps_elastica(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C
                    pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
     nd = mode_count(h, nm) + 2
     xt = work[4]
-    etd_on = method == METHOD_ETD4
+    etd_on = method != METHOD_RK4
+    freeze = method == METHOD_ETD4
     for s in range(nsteps + (1 if end_rhs else 0)):
         for st in range(4):  # one call site: the RHS is inlined once
             if etd_on and st > 0:
@@ -763,7 +773,7 @@ def steps_elastica(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, C
             if s == nsteps:
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
-                if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
+                if freeze and s == 0 and st == 0:   # A frozen at x: M(q)'s factor in wk
                     etd_freeze(int(sp[SP_KIND]), x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:
@@ -780,7 +790,8 @@ def steps_quadratic(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
                     pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw):
     nd = mode_count(h, nm) + 2
     xt = work[4]
-    etd_on = method == METHOD_ETD4
+    etd_on = method != METHOD_RK4
+    freeze = method == METHOD_ETD4
     for s in range(nsteps + (1 if end_rhs else 0)):
         for st in range(4):  # one call site: the RHS is inlined once
             if etd_on and st > 0:
@@ -793,7 +804,7 @@ def steps_quadratic(t, x, tau_m, hstep, nsteps, end_rhs, method, sp, h, w2, mc, 
             if s == nsteps:
                 break       # the end evaluation, f(t, x) into work[0]
             if etd_on:
-                if s == 0 and st == 0:   # A frozen at x: M(q)'s factor is in wk now
+                if freeze and s == 0 and st == 0:   # A frozen at x: M(q)'s factor in wk
                     etd_freeze(int(sp[SP_KIND]), x, hstep, sp, h, w2, C, wk, etd, nd)
                 etd_remainder(st, etd, work, nw, nd)
         if s < nsteps:

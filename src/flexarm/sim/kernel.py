@@ -10,6 +10,8 @@ from ..arm.kernel import (
     CH_ACCELEROMETER,
     KIND_ELASTICA,
     KIND_STIFFENED,
+    METHOD_ETD4,
+    METHOD_ETD4_KEEP,
     SP_KIND,
     SP_RIGID,
     WORK_ROWS,
@@ -162,19 +164,21 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             # with ``end`` the stepper returns that dx/dt too.
             ts = t + done * hstep
             end = need_dx and done + steps_ == n_this
+            # ETD4's linear part is frozen once per sample, not at each record instant
+            mth = METHOD_ETD4_KEEP if (method == METHOD_ETD4 and done > 0) else method
             if rigid:
-                steps_rigid(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm, pphi,
+                steps_rigid(ts, x, tau, hstep, steps_, end, mth, sp, h, w2, mc, C, pm, pphi,
                             pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd, work, nw)
             elif kind == KIND_ELASTICA:
-                steps_elastica(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm,
+                steps_elastica(ts, x, tau, hstep, steps_, end, mth, sp, h, w2, mc, C, pm,
                                pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
                                work, nw)
             elif kind == KIND_STIFFENED:
-                steps_stiffened(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm,
+                steps_stiffened(ts, x, tau, hstep, steps_, end, mth, sp, h, w2, mc, C, pm,
                                 pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
                                 work, nw)
             else:
-                steps_quadratic(ts, x, tau, hstep, steps_, end, method, sp, h, w2, mc, C, pm,
+                steps_quadratic(ts, x, tau, hstep, steps_, end, mth, sp, h, w2, mc, C, pm,
                                 pphi, pD, pb, pS, em, et, er, ex, ez, wk, nm, dp, entry, etd,
                                 work, nw)
             done += steps_

@@ -239,7 +239,9 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                 out_ref[nrec] = buf
                 nrec += 1
             steps = min(rec_sub - sub_count % rec_sub, n_sub - done)
-            pk.steps(t + done * hstep, x, tau, hstep, steps, False, method, *arrays, dp, entry,
+            # ETD4's linear part is frozen once per sample, not at each record instant
+            mth = pk.METHOD_ETD4_KEEP if (method == pk.METHOD_ETD4 and done) else method
+            pk.steps(t + done * hstep, x, tau, hstep, steps, False, mth, *arrays, dp, entry,
                      etd, work, nw)
             done += steps
             sub_count += steps
