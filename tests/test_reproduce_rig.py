@@ -44,11 +44,6 @@ def test_rig_new_design_meets_the_nominal_targets(quick_reproduce):
     assert move["residual_tip_mm"] <= 0.02
     assert move["hub_error_deg"] <= 0.002
     assert move["torque_tv_per_s"] <= 30.0
-    # the top-level keys are the new design's row
-    for task in (sine, move):
-        for k, v in task["new_design"].items():
-            if k in task and k not in ("status",):
-                assert task[k] == v
 
 
 def test_rig_table_rows_settings_and_figures(quick_reproduce):

@@ -29,6 +29,7 @@ from .control import (
     Sine,
     TableReference,
 )
+from .control.design import RIG_TORQUE_LIMIT
 from .control.lti import LinearController
 from .control.references import read_csv_columns
 from .control.rig import (
@@ -373,7 +374,7 @@ def _resolve_controller(craw, base_dir, out):
         keys["slow_type"] = (_STR, "fsmc", SLOW_TYPES, None)
     elif typ == "rig":
         keys = dict(COMMON_CTRL)
-        keys["torque_limit"] = (_NUM, 1.91, 0.0, 1e6)   # the rig motor's peak
+        keys["torque_limit"] = (_NUM, RIG_TORQUE_LIMIT, 0.0, 1e6)   # the rig motor's peak
         keys["feedback"] = (_STR, "lqg", FEEDBACKS, None)
     else:
         keys = {**COMMON_CTRL, **SLOW_KEYS[typ]}

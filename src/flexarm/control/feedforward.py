@@ -58,6 +58,7 @@ import numpy.polynomial.legendre as leg
 
 from ..errors import ConfigError, DesignError
 from . import plan_kernel
+from .design import RIG_TORQUE_LIMIT
 from .lti import Feedforward
 
 __all__ = ["SinePath", "ConstantPath", "PolyPiece", "PiecewisePath", "HoldCompensated",
@@ -66,7 +67,7 @@ __all__ = ["SinePath", "ConstantPath", "PolyPiece", "PiecewisePath", "HoldCompen
            "start_from_rest", "chebyshev_payloads", "TORQUE_LIMIT", "PLAN_TOLERANCE"]
 
 #: the rig motor's peak torque, N m
-TORQUE_LIMIT = 1.91
+TORQUE_LIMIT = RIG_TORQUE_LIMIT
 #: hub-path derivatives the inverse needs (the gear twist brings in theta^(4))
 JET_ORDER = 4
 #: the RK4 step of the beam under the hub: omega_b h <= this (local error ~ 3e-9 relative)

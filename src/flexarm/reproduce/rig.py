@@ -27,7 +27,6 @@ from ..control import Quintic, Sine
 from ..control.rig import RigRules, RigTask, design_rig
 from ..io.plotting import plot_compare
 from ..sim import Disturbance, FlexiblePlant, run_metrics, simulate
-from ..sim.metrics import tip_vibration
 from .common import PAPER
 from .common import fmt as _fmt
 from .flexible import paper_design_on
@@ -126,9 +125,7 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
     sine_run = next((r for lab, r, _ in runs.get("sine", ()) if lab == "re-tuned composite"),
                     None)
     if sine_run is not None and d is not None and d.stable:
-        m = run_metrics(sine_run, 1.0)
-        if sine_run.success:
-            m.update(tip_vibration(sine_run, sine, 1.0))
+        m = run_metrics(sine_run, 1.0, sine, with_tip_vibration=sine_run.success)
         rows["sine"]["retuned_composite"] = _row(m, "sine", "state (ideal)")
         curves["sine"].append(("re-tuned composite (state)", sine_run))
         res = simulate(FlexiblePlant(model), d.composite(model, quintic), R2R_DURATION, dist)
@@ -149,7 +146,9 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
             curves[kind].append((label, res))
             # candidates for the section's animations (the best run of each task is drawn)
             score = row.get("max_abs_error_deg" if kind == "sine" else "residual_tip_mm")
-            runs.setdefault(kind, []).append((f"{label}, rig sensors", res, score))
+            # section 5's moves run without E(t): say which runs had it
+            cond = ", with E(t)" if kind == "rest_to_rest" else ""
+            runs.setdefault(kind, []).append((f"{label}, rig sensors{cond}", res, score))
 
     new = {k: rows[k]["new_design"] for k in rows}
     metrics["rig"] = {

@@ -200,6 +200,7 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                  entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
                  x_last, method, etd):
     """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
+    channels = None if sensor.ideal else sensor.kernel(plant.model)
     x = x0.copy()
     work = np.empty((pk.WORK_ROWS, x.size))
     nw = np.empty((4, x.size // 2))
@@ -219,8 +220,8 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                 if quant[i] > 0:
                     z[i] = np.round(z[i] / quant[i]) * quant[i]
         else:
-            z = _rig_measurement(sensor, plant, t, x, held, dp, entry,
-                                 noise[k] if noise.shape[0] else None)
+            z = _rig_measurement(channels, sensor.needs_acceleration, arrays, t, x, held, dp,
+                                 entry, noise[k] if noise.shape[0] else None)
         out_z[k] = z
         tau_c = float(controller.step(t, z))
         if sensor.delay:
@@ -260,15 +261,15 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
     return 0, nrec, n_samples
 
 
-def _rig_measurement(sensor, plant, t, x, held, dp, entry, noise):
+def _rig_measurement(channels, needs_acc, arrays, t, x, held, dp, entry, noise):
     """The rig's channels at t, as the compiled loop measures them: the accelerometer
-    from the compiled dx/dt under the held torque and the disturbance at t."""
-    model = plant.model
-    codes, steps, lin, ta = sensor.kernel(model)
+    from the compiled dx/dt under the held torque and the disturbance at t.
+    ``channels`` is ``sensor.kernel(model)`` and ``arrays`` the plant's, built once."""
+    codes, steps, lin, ta = channels
     z = lin @ x
-    if sensor.needs_acceleration:
+    if needs_acc:
         dx = np.empty(x.size)
-        pk.rhs(float(t), x, float(held), *plant.arrays(), dp, entry, dx)
+        pk.rhs(float(t), x, float(held), *arrays, dp, entry, dx)
         z[codes == pk.CH_ACCELEROMETER] = pk.tip_normal_acceleration(x, dx, ta)
     if noise is not None:
         z = z + noise
