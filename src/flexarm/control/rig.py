@@ -350,11 +350,15 @@ def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts, damping_floor=None):
     return margin
 
 
+_SHARED = ("model", "Ts", "tab", "ref", "ff_info", "m", "sigma_w", "S_w", "w1", "w2", "w_f",
+           "a", "filters", "kf", "reg", "zeta_reg", "delay", "g_aw", "hub", "S_F",
+           "link_measure", "x_ref", "z_ref", "tau")
+
+
 @functools.lru_cache(maxsize=16)
-def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
-            feedback: str):
-    """Everything of a rig design that does not depend on the run (cached)."""
-    tic = time.perf_counter()
+def _shared_design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules):
+    """The part of a rig design both feedbacks share (cached): the plan, the Kalman filter
+    with its link-noise rule, the regulator, the reference states and measurements."""
     model = ArmModel(params, n_modes, nonlinearity)
     Ts = rules.sample_time
     tab, ref, ff_info = _plan(params, n_modes, nonlinearity, task, rules)
@@ -406,6 +410,20 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
     else:
         z_ref = tab.for_controller(sensors).z
     tau = tab.tau[delay:] if delay else tab.tau
+    loc = locals()
+    return tuple(loc[k] for k in _SHARED)
+
+
+@functools.lru_cache(maxsize=16)
+def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
+            feedback: str):
+    """Everything of a rig design that does not depend on the run (cached).
+    ``design_seconds`` is this call's time: the shared part is designed once for both
+    feedbacks."""
+    tic = time.perf_counter()
+    (model, Ts, tab, ref, ff_info, m, sigma_w, S_w, w1, w2, w_f, a, filters, kf, reg,
+     zeta_reg, delay, g_aw, hub, S_F, link_measure, x_ref, z_ref, tau) = _shared_design(
+        params, n_modes, nonlinearity, sensors, task, rules)
     if feedback == "lqg":
         blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
         fftab = (tau, x_ref, z_ref)
