@@ -39,9 +39,9 @@ TS = PAPER["sample_time"]
 # the re-tuned design of `flexarm reproduce` (n = 2), reused as is for the other n
 DESIGN = fa.design_flexible(fa.ArmModel(n_modes=2), PAPER["sample_time"])
 R_FAST = DESIGN.R
+SPEEDUP_TARGET = ("speedup >= 50x per simulated second, each loop at its own step, with "
+                  "agreeing results")
 TARGETS = {"speedup_vs_reference": 50.0, "real_time_factor": 100.0,
-           # issue 13: the default model ("elastica", ETD4) in the full closed loop at n = 2
-           "default_real_time_factor": 50.0,
            "composite_step_median_us": 10.0, "reproduce_cold_s": 20.0, "reproduce_warm_s": 8.0,
            # an animation of a 5 s run at 25 fps renders faster than it plays
            "animate_5s_25fps_s": 5.0,
@@ -510,11 +510,11 @@ def report(r):
 
     ag = cl["agreement"]
     tg = {
-        "speedup >= 50x with agreeing results":
+        SPEEDUP_TARGET:
             min(cl["speedup"], cs["speedup"]) >= TARGETS["speedup_vs_reference"]
             and agrees(cl) and agrees(cs),
-        ">= 50x real time warm, the default model (elastica + ETD4, issue 13)":
-            cl["real_time_factor"] >= TARGETS["default_real_time_factor"],
+        ">= 100x real time warm, the default model (elastica + ETD4; issue 13 asks 50x)":
+            cl["real_time_factor"] >= TARGETS["real_time_factor"],
         ">= 100x real time warm, stiffened + RK4 (the default before issue 13)":
             cs["real_time_factor"] >= TARGETS["real_time_factor"],
         "composite step <= 10 us median (compiled)":
@@ -525,8 +525,11 @@ def report(r):
             mo["no_worse_than_linear_after_step"],
     }
     rg = r["rig"]
-    tg[">= 50x real time warm, the rig loop (issue 12)"] = (
-        rg["status"] == 0 and rg["real_time_factor"] >= TARGETS["rig_real_time_factor"])
+    ra = rg["agreement"]
+    tg[">= 50x real time warm, the rig loop (issue 12), agreeing with the reference"] = (
+        rg["status"] == 0 and rg["real_time_factor"] >= TARGETS["rig_real_time_factor"]
+        # the two integrators' errors fed through the loop: well under 0.1 % of the peak
+        and ra["tau_max_abs_diff_Nm"] < 1e-3 * ra["tau_peak_Nm"])
     an = r["animation"]
     tg["animate 5 s at 25 fps (GIF) <= 5 s"] = (an["gif"]["median_s"]
                                                  <= TARGETS["animate_5s_25fps_s"])
@@ -544,11 +547,13 @@ def report(r):
          "run; the machine may be shared, so compare the ratios rather than absolute times.",
          "", "## Targets", "", "| target | result | |", "|---|---|---|"]
     vals = {
-        "speedup >= 50x with agreeing results":
-            f"{cl['speedup']:.0f}x (elastica, u_tip rel. diff {ag['u_tip_rel_to_peak']:.1e}), "
-            f"{cs['speedup']:.0f}x (stiffened, "
+        SPEEDUP_TARGET:
+            f"{cl['speedup']:.0f}x (elastica: ETD4, 3 substeps, against the reference's RK4 at "
+            f"its 11; {cl['reference_us_per_rhs_eval'] * 1e3 / cl['ours_ns_per_rhs_eval']:.0f}x "
+            f"per RHS evaluation; u_tip rel. diff {ag['u_tip_rel_to_peak']:.1e}), "
+            f"{cs['speedup']:.0f}x (stiffened, the same RK4 step, "
             f"{cs['agreement']['u_tip_rel_to_peak']:.1e})",
-        ">= 50x real time warm, the default model (elastica + ETD4, issue 13)":
+        ">= 100x real time warm, the default model (elastica + ETD4; issue 13 asks 50x)":
             f"{cl['real_time_factor']:.1f}x",
         ">= 100x real time warm, stiffened + RK4 (the default before issue 13)":
             f"{cs['real_time_factor']:.1f}x",
@@ -560,8 +565,10 @@ def report(r):
             "per-substep cost / n: " + ", ".join(
                 f"{v:.2f}" for v in mo["per_substep_us_per_mode"]) + " us",
     }
-    vals[">= 50x real time warm, the rig loop (issue 12)"] = (
-        f"{rg['real_time_factor']:.1f}x ({rg['speedup']:.0f}x the reference)")
+    vals[">= 50x real time warm, the rig loop (issue 12), agreeing with the reference"] = (
+        f"{rg['real_time_factor']:.1f}x ({rg['speedup']:.0f}x the reference, whose RK4 takes "
+        f"{rg['reference_substeps']} substeps to ETD4's {rg['substeps']}; torques within "
+        f"{ra['tau_max_abs_diff_Nm'] / ra['tau_peak_Nm']:.1e} of the peak)")
     vals["animate 5 s at 25 fps (GIF) <= 5 s"] = (f"{an['gif']['median_s']:.2f} s "
                                                    f"({an['gif']['frames']} frames)")
     if "reproduce" in cli:
