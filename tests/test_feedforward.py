@@ -195,3 +195,16 @@ def test_linear_chord_jacobian_gives_the_forward_difference_plan(model, monkeypa
     scale = np.abs(slow.coefficients).max()
     assert np.abs(fast.coefficients - slow.coefficients).max() < 1e-7 * scale
     assert n_fast < 0.5 * calls["n"]
+
+
+@pytest.mark.parametrize("nl, peak", [("elastica", 0.2126), ("stiffened", 0.2132)])
+def test_sine_table_peak_torque_on_each_accurate_link(nl, peak):
+    """The paper's sine from rest (start_from_rest onto its orbit, 1 ms table): peak
+    motor torque 0.2126 N m on "elastica" and 0.2132 N m on "stiffened" (measured; they
+    differ by the stiffened model's 1.65 % geometric error at this amplitude,
+    docs/fidelity.md), both far under the 1.91 N m limit."""
+    m = fa.ArmModel(P, 2, nl)
+    orbit = ff.periodic_orbit(m, SINE)
+    plan = ff.start_from_rest([m], SINE, orbits=[orbit])
+    tab = ff.inverse_dynamics(m, plan.path, 2.0, 1e-3)
+    assert tab.info["peak_torque_Nm"] == pytest.approx(peak, abs=1e-4)

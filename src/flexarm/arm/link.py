@@ -148,7 +148,6 @@ class Link:
     """
 
     #: True when the kinetic energy is not quadratic in q (the compiled "exact" kernel)
-    foreshortened = False
     #: the plant kind of the compiled right-hand side (``flexarm.arm.kernel.KIND_*``)
     kernel_kind = 0
 
@@ -343,7 +342,6 @@ class ForeshortenedLink(_ConfigurationLink):
     """``"stiffened"``: exact kinetic energy of the foreshortening kinematics and the
     bending energy of the exact curvature to fourth order (module docstring)."""
 
-    foreshortened = True
     kernel_kind = 1
 
     def __init__(self, modes: ModeSet, params: ArmParameters, C: np.ndarray,

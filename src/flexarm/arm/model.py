@@ -84,11 +84,6 @@ class ArmModel:
     def n_modes(self) -> int:
         return self.modes.n
 
-    @property
-    def foreshortened(self) -> bool:
-        """True for the ``"stiffened"`` model (kinetic energy not quadratic in q)."""
-        return self.link.foreshortened
-
     def with_params(self, **changes) -> ArmModel:
         """The same model (modes, nonlinearity) with some parameters changed."""
         return ArmModel(self.params.replace(**changes), self.n_modes, self.nonlinearity)

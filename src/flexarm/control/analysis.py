@@ -32,7 +32,7 @@ from . import kernel as ck
 __all__ = ["controller_gain", "controller_linearization", "sampled_closed_loop",
            "pole_summary", "zoh_plant", "measured_closed_loop", "block_closed_loop",
            "sampled_plant", "controller_response",
-           "aliased_frequency", "spillover", "noise_budget", "disturbance_response"]
+           "spillover", "noise_budget", "disturbance_response"]
 
 
 def _law(controller):
@@ -236,12 +236,6 @@ def controller_response(controller, omegas) -> np.ndarray:
         G = C @ np.linalg.solve(zz * eye - Ai, Bi) + D
         out[i] = np.abs(G[0] / zz if delay else G[0])
     return out
-
-
-def aliased_frequency(omega, sample_time):
-    """Where a frequency (rad/s) shows in data sampled every ``sample_time``."""
-    ws = 2 * np.pi / sample_time
-    return np.abs(omega - ws * np.round(omega / ws))
 
 
 def spillover(controller, plant_model: ArmModel):

@@ -90,7 +90,7 @@ import scipy.linalg
 from ..arm.kernel import EX_A, EX_E, EX_E2, EX_F1, EX_F2, EX_F3, EX_P, METHOD_ETD4, METHOD_RK4
 from ..errors import ConfigError
 
-__all__ = ["RK4", "ETD4", "INTEGRATORS", "ETD4_UNSUITED", "etd_matrices",
+__all__ = ["RK4", "ETD4", "INTEGRATORS", "etd_matrices",
            "default_integrator", "default_integrator_name", "make_integrator"]
 
 #: the ``[simulation] integrator`` options
@@ -99,12 +99,10 @@ INTEGRATORS = ("etd4", "rk4")
 #: the options whose default integrator is ETD4 (the others keep RK4, and their results)
 ETD4_DEFAULT_FOR = ("elastica", "linear")
 
-#: the options ETD4 cannot integrate, and why (the one-line error says it).  None now:
-#: with A frozen at rest (the prototype's form) "paper" and "stiffened_second_order"
-#: diverged, their gear mode sliding from 5,234 to about 500 rad/s as I_0 + q^T C q grows;
-#: frozen at each sample, A follows it (1.5e-8 of peak against DOP853 for "paper" at the
-#: paper's amplitude, n = 2), so they are integrated like the others.
-ETD4_UNSUITED: dict[str, str] = {}
+# ETD4 integrates every link option.  With A frozen at rest (the prototype's form) "paper"
+# and "stiffened_second_order" diverged, their gear mode sliding from 5,234 to about 500
+# rad/s as I_0 + q^T C q grows; frozen at each sample, A follows it (1.5e-8 of peak
+# against DOP853 for "paper" at the paper's amplitude, n = 2).
 
 
 @dataclass(frozen=True)
@@ -168,7 +166,7 @@ class ETD4:
 
     def check(self, plant) -> None:
         """ConfigError where ETD4 cannot integrate the plant: the rigid plant (and any
-        option of :data:`ETD4_UNSUITED`, none at present)."""
+        option ETD4 cannot integrate: none at present)."""
         check_etd4(plant.model.nonlinearity, plant.rigid)
 
     def substeps(self, plant, sample_time: float) -> int:
@@ -190,10 +188,6 @@ def check_etd4(nonlinearity: str, rigid: bool = False) -> None:
         raise ConfigError('simulation.integrator = "etd4" is for the flexible plant: the '
                           'rigid plant has no stiff linear part to integrate exactly; use '
                           '"rk4"')
-    if nonlinearity in ETD4_UNSUITED:
-        raise ConfigError(f'simulation.integrator = "etd4" cannot integrate '
-                          f'model.nonlinearity = "{nonlinearity}": '
-                          f'{ETD4_UNSUITED[nonlinearity]}; use "rk4"')
 
 
 def frozen_matrix(model, x=None) -> np.ndarray:
