@@ -81,7 +81,11 @@ def test_kernel_matches_reference(nonlinearity, n):
     mpmath solve both are off by up to ~1e-12).  Measured over 300 states per n: relative
     error in the kinetic-energy norm sqrt(d^T M d / a^T M a) <= 6e-14 / 4e-13 / 1.1e-12 /
     3e-13 (n = 1..4), per component the same relative to max(|a_i|, the largest link
-    acceleration).  Asserted 3e-12 for both.
+    acceleration).  Asserted 3e-12 for both.  'elastica' (its mass matrix is nonlinear
+    too, solved by Cholesky in the kernel and by LU in the reference) is held to the same
+    two norms: measured <= 4.9e-13 and 7.9e-13 (numpy 2.4, numba 0.68), while its plain
+    per-component error reaches 1.5e-12 at n = 4, on an acceleration 170x smaller than
+    the largest of the same state (an earlier toolchain passed 1e-12 per component).
     """
     model = _model(DAMPED, n, nonlinearity)
     plant = FlexiblePlant(model)
@@ -94,7 +98,7 @@ def test_kernel_matches_reference(nonlinearity, n):
         got = plant.rhs(0.3, x, tau)
         ref = model.rhs(0.3, x, tau)
         np.testing.assert_array_equal(got[:nd], ref[:nd])
-        if nonlinearity != "stiffened":
+        if nonlinearity not in ("stiffened", "elastica"):
             np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)
             continue
         np.testing.assert_allclose(got[nd], ref[nd], rtol=1e-12, atol=0)  # motor
