@@ -200,8 +200,9 @@ def test_the_robust_rule_counts_flexible_decay_only_and_holds_at_the_range_ends(
     "flexible" it made the rule vacuous there and the design left the second beam mode
     at 0.25 kg with zero damping (spectral radius 1.0000000, and diverging after ~16 s on
     the undamped beam).  Now the own decay is the first mode's (0.044 /s) and the loop at
-    either end payload, damping 0.001, has spectral radius < 1 (measured 0.99980 and
-    0.99996 for the rest-to-rest design)."""
+    either end payload, damping 0.001, has spectral radius < 1 (measured 0.99934 and
+    0.99948 for the rest-to-rest design, whose settle clause damps the band further; the
+    sine's 0.99981 and 0.99996)."""
     from flexarm.control import rig
     pm = fa.ArmModel(P.replace(tip_mass=0.25, modal_damping=0.001), 2)
     Pp, _, _ = analysis.sampled_plant(pm, TS, SensorSet.rig())
@@ -225,7 +226,8 @@ def test_rig_scenarios_meet_the_nominal_targets():
     """scenarios/rig_sine.toml and rig_rest_to_rest.toml on the nominal n = 2 plant, rig
     sensors, E(t) on (the done-when targets: sine 0.002 deg over [1, 5] s, 0.05 mm of tip
     vibration, 0.5 N m, 30 N m/s; rest-to-rest 0.02 mm, 0.002 deg, 30 N m/s; measured
-    0.0008 deg, 0.006 mm, 0.26 N m, 0.85 N m/s and 0.005 mm, 0.0003 deg, 0.03 N m/s)."""
+    0.0008 deg, 0.006 mm, 0.26 N m, 0.85 N m/s and, with the closed-loop plan, 0.0022 mm,
+    0.0003 deg, 0.03 N m/s)."""
     sc = load_scenario(f"{SCEN}/rig_sine.toml")
     m = sc.metrics(sc.run())
     assert m["max_abs_error_deg"] <= 0.002 and m["tip_vibration_mm"] <= 0.05

@@ -39,7 +39,6 @@ from .control.rig import (
     REFERENCE_STATES,
     RigRules,
     RigTask,
-    design_rig,
 )
 from .errors import ConfigError
 from .io.tomlfile import load_toml
@@ -55,6 +54,7 @@ from .sim import (
     run_metrics,
     simulate,
 )
+from .sim.closed_loop_plan import PLANS, rig_controller
 from .sim.integrator import check_etd4, default_integrator_name, make_integrator
 
 __all__ = ["Scenario", "load_scenario", "resolve", "resolve_model", "build"]
@@ -159,6 +159,8 @@ RIG_KEYS = {
     "payload_models": (_INT, 5, 1, 8),
     "t_join": (_NUM, 0.0, 0.0, 1e3),
     "reference_state": (_STR, "plan", REFERENCE_STATES, None),
+    "settle_time": (_NUM, 0.5, 0.01, 10.0),
+    "plan": (_STR, "closed_loop", PLANS, None),
 }
 #: the keys every rig run's metrics.json carries (None where the task has none)
 RIG_METRICS = ("max_abs_error_deg", "tip_vibration_mm", "residual_tip_mm", "hub_error_deg",
@@ -537,8 +539,8 @@ def _rig(c, ref, duration, cmodel, sensor):
                      internal_model=r["internal_model"], anti_windup=r["anti_windup"],
                      r=r["r"] or None, payload_range=(r["payload_min"], r["payload_max"]),
                      payload_models=r["payload_models"], t_join=r["t_join"] or None,
-                     reference_state=r["reference_state"])
-    controller, _ = design_rig(cmodel, sensor, task, rules, c["feedback"])
+                     reference_state=r["reference_state"], settle_time=r["settle_time"])
+    controller, _ = rig_controller(cmodel, sensor, task, rules, c["feedback"], r["plan"])
     return controller
 
 

@@ -132,7 +132,9 @@ class RigRules:
     estimator is told about (the issue's E(t) = 20 sin t); ``payload_range`` and
     ``payload_models``: the rest-to-rest path's design payloads (Chebyshev nodes);
     ``reference_state``: "plan" (the planned path's states) or "simulated" (the nominal
-    model's own response to the held table, the held torque's effect included).
+    model's own response to the held table, the held torque's effect included);
+    ``settle_time``: after a move, the time by which its ring must have died out (the
+    residual metric's window starts there; the closed-loop plan's too).
     """
 
     sample_time: float = 1e-3
@@ -153,6 +155,7 @@ class RigRules:
     payload_models: int = 5
     t_join: float | None = None
     reference_state: str = "plan"
+    settle_time: float = 0.5
 
     def __post_init__(self):
         if self.link_noise not in LINK_NOISE_RULES:
@@ -172,6 +175,9 @@ class RigRules:
         if not (0 < lo <= hi and math.isfinite(hi)):
             raise ConfigError(f"controller.rig.payload_min, payload_max = {lo:g}, {hi:g} are "
                               "out of range: need 0 < payload_min <= payload_max (kg)")
+        if not (math.isfinite(self.settle_time) and 0.01 <= self.settle_time <= 10):
+            raise ConfigError(f"controller.rig.settle_time = {self.settle_time} is out of "
+                              "range: allowed 0.01 to 10 (s)")
         if not 1 <= self.payload_models <= 8:
             raise ConfigError(f"controller.rig.payload_models = {self.payload_models} is out "
                               "of range: 1 to 8")
@@ -198,6 +204,35 @@ def _hold_response(model, tau, x0, Ts):
     return X, dX
 
 
+def _tables(model, path, task: RigTask, rules: RigRules, margin):
+    """The inverse-dynamics table and the tabulated reference of a hub path."""
+    Ts = rules.sample_time
+    if task.kind == "sine":
+        length = task.duration + Ts
+        t_ref = Ts * np.arange(round(length / Ts) + 1)
+        ref = PlannedReference.from_path(path, t_ref, "start from rest onto the sine",
+                                         sine=Sine(task.amplitude, task.frequency))
+    else:
+        # after the move the table is zero and the reference at rest: it holds its last row
+        length = task.move_end + 0.5
+        t_ref = Ts * np.arange(round(length / Ts) + 1)
+        ref = PlannedReference.from_path(path, t_ref, "planned rest-to-rest move",
+                                         start=task.start, end=task.end,
+                                         t_move_end=task.move_end)
+    limit = rules.torque_limit
+    tab = ff.inverse_dynamics(model, path, length, Ts, torque_limit=limit,
+                              margin=margin if limit else 0.0)
+    return tab, ref
+
+
+def with_coefficients(path, coefficients):
+    """The planned path with its transition's correction coefficients replaced."""
+    pieces = list(path.pieces)
+    i = next(i for i, p in enumerate(pieces) if isinstance(p, ff.TransitionPiece))
+    pieces[i] = pieces[i].with_coefficients(coefficients)
+    return ff.PiecewisePath(path.breaks, pieces, label=path.label)
+
+
 @functools.lru_cache(maxsize=16)
 def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
     """The feedforward plan of a task on the controller's model (cached)."""
@@ -215,10 +250,6 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
                                 margin=margin)
         orbit = ff.periodic_orbit(model, sine)
         plan = ff.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
-        length = task.duration + Ts
-        t_ref = Ts * np.arange(round(length / Ts) + 1)
-        ref = PlannedReference.from_path(plan.path, t_ref, "start from rest onto the sine",
-                                         sine=sine)
         models = [model]
     else:
         lo, hi = rules.payload_range
@@ -227,14 +258,7 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
                                                 ff.chebyshev_payloads(lo, hi, k)]
         models = [model.with_params(tip_mass=m) for m in pay]
         plan = ff.rest_to_rest(models, task.start, task.end, task.t0, task.move_duration)
-        # after the move the table is zero and the reference at rest: it holds its last row
-        length = task.move_end + 0.5
-        t_ref = Ts * np.arange(round(length / Ts) + 1)
-        ref = PlannedReference.from_path(plan.path, t_ref, "planned rest-to-rest move",
-                                         start=task.start, end=task.end,
-                                         t_move_end=task.move_end)
-    tab = ff.inverse_dynamics(model, plan.path, length, Ts, torque_limit=limit, margin=margin
-                              if limit else 0.0)
+    tab, ref = _tables(model, plan.path, task, rules, margin)
     # the plan is only as good as its model: say which it was (by default the controller's
     # model is the plant's default, "elastica", the most accurate of flexarm's links)
     info = {"feedforward_model": nonlinearity, "feedforward_n_modes": int(n_modes),
@@ -243,13 +267,14 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
             "plan_iterations": plan.iterations,
             "plan_residual_tip_m": [float(v) for v in plan.residual_tip],
             "plan_payloads_kg": [float(m.params.tip_mass) for m in models],
+            "plan_coefficients": [float(v) for v in plan.coefficients],
             "torque_margin_Nm": float(margin), "plan_seconds": time.perf_counter() - tic}
-    return tab, ref, info
+    return tab, ref, info, plan.path
 
 
 def rig_feedforward(model, task: RigTask, rules: RigRules = RigRules()):
     """(FeedforwardPlan, PlannedReference, info) of a task on the controller's model."""
-    return _plan(model.params, model.n_modes, model.nonlinearity, task, rules)
+    return _plan(model.params, model.n_modes, model.nonlinearity, task, rules)[:3]
 
 
 def _filters(sensors, rules, a):
@@ -326,31 +351,80 @@ def own_decay(plant_model, sampled_Phi, Ts, damping_floor=None):
     return float(np.min(-s.real[np.abs(s) >= 0.5 * w1]))
 
 
-def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts, damping_floor=None):
+def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts, damping_floor=None,
+                    settle_rate=None, band=None):
     """The margin of the loop over the robustness plants: the least ratio of a
     closed-loop decay rate to the plant's own slowest flexible decay (>= 1: no payload of
     the range makes the arm ring longer under the feedback than on its own); with
     ``damping_floor`` (undamped plants), to the decay zeta_floor omega_1 the floor would
     give the first mode (>= 1: the feedback alone damps every mode of either end plant
-    at least as well as the floor damps the slowest)."""
+    at least as well as the floor damps the slowest).  With ``settle_rate`` (a move),
+    also the least ratio of the decay rate of a ring in the regulator's band (the poles
+    from half the first flexible frequency to ``band``) to ``settle_rate`` (>= 1: a ring
+    the move leaves on either end plant has decayed by e within the settle time)."""
     sampled = []
     for pm in plants:
         Pp, Pg, Cp = analysis.sampled_plant(pm, Ts, em0.sensors)
-        sampled.append(((Pp, Pg, Cp), own_decay(pm, Pp, Ts, damping_floor)))
+        w1 = float(pm.chain_frequencies()[0])
+        sampled.append(((Pp, Pg, Cp), own_decay(pm, Pp, Ts, damping_floor), w1))
 
     def margin(S):
         kf = KalmanFilter.design(em0.with_tip_force(S), observable_check=False)
         blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
         worst = np.inf
-        for plant, own in sampled:
+        for plant, own, w1 in sampled:
             _, z, _ = analysis.block_closed_loop(blocks, Ts, em0.sensors, None, plant)
             decay = -np.log(np.abs(z).max()) / Ts
             worst = min(worst, decay / own)
+            if settle_rate is not None:
+                s = np.log(z.astype(complex)) / Ts
+                ring = (np.abs(s) >= 0.5 * w1) & (np.abs(s) <= band)
+                if ring.any():
+                    worst = min(worst, float(np.min(-s.real[ring])) / settle_rate)
         return float(worst)
     return margin
 
 
-_SHARED = ("model", "Ts", "tab", "ref", "ff_info", "m", "sigma_w", "S_w", "w1", "w2", "w_f",
+def _reference_tables(model, sensors, tab, rules: RigRules, delay: int):
+    """(x_ref, z_ref, tau) of a table: the plan's states, or the model's own held response
+    to the table; the reference's measurement; the torque, shifted by the delay."""
+    x_ref = tab.x
+    if rules.reference_state == "simulated":
+        X, dX = _hold_response(model, tab.tau, tab.x[0], rules.sample_time)
+        x_ref = X
+        if sensors.ideal:
+            z_ref = X.copy()
+        else:
+            nd = model.n_modes + 2
+            z_ref = np.array([sensors.exact(model, x, acc=dx[nd:])
+                              for x, dx in zip(X, dX, strict=True)])
+    else:
+        z_ref = tab.for_controller(sensors).z
+    tau = tab.tau[delay:] if delay else tab.tau
+    return x_ref, z_ref, tau
+
+
+def _law_tables(feedback, model, x_ref, z_ref, tau, ref):
+    """The feedforward tables (tau, x, z) the block reads, and the reference the law or
+    the run is measured against.  The composite's law reads x_rigid + (estimated deviation
+    from the planned state): its slow part the hub error, its fast part the fast states'
+    deviation from the plan's; its reference has no M_s ddtheta*/N (the table holds it)."""
+    if feedback == "lqg":
+        return (tau, x_ref, z_ref), ref
+    N = model.params.gear_ratio
+    nd = model.n_modes + 2
+    xr = np.zeros_like(x_ref)
+    xr[:, 1], xr[:, nd + 1] = x_ref[:, 1], x_ref[:, nd + 1]
+    xr[:, 0], xr[:, nd] = N * x_ref[:, 1], N * x_ref[:, nd + 1]
+    tab_ref = ref.table.copy()
+    tab_ref[:, 3] = 0.0
+    law_ref = PlannedReference(tab_ref, ref.source + " (law: no acceleration term)",
+                               start=ref.start, end=ref.end, t_move_end=ref.t_move_end,
+                               sine=ref.sine)
+    return (tau, xr, z_ref), law_ref
+
+
+_SHARED = ("model", "Ts", "tab", "ref", "ff_info", "path", "m", "sigma_w", "S_w", "w1", "w2", "w_f",
            "a", "filters", "kf", "reg", "zeta_reg", "delay", "g_aw", "hub", "S_F",
            "link_measure", "x_ref", "z_ref", "tau")
 
@@ -361,7 +435,7 @@ def _shared_design(params, n_modes, nonlinearity, sensors, task: RigTask, rules:
     with its link-noise rule, the regulator, the reference states and measurements."""
     model = ArmModel(params, n_modes, nonlinearity)
     Ts = rules.sample_time
-    tab, ref, ff_info = _plan(params, n_modes, nonlinearity, task, rules)
+    tab, ref, ff_info, path = _plan(params, n_modes, nonlinearity, task, rules)
     m = rules.dist_order
     sigma_w = model.slow_inertia * rules.e_amplitude / params.gear_ratio * rules.e_frequency**m
     S_w = sigma_w**2 * Ts
@@ -388,28 +462,18 @@ def _shared_design(params, n_modes, nonlinearity, sensors, task: RigTask, rules:
     elif rules.link_noise in ("robust", "robust_undamped"):
         floor = (max(rules.robust_damping, 0.0) if rules.link_noise == "robust_undamped"
                  else None)
+        # a move must also settle: its ring decays by e within the settle time
+        settle = 1.0 / rules.settle_time if task.kind == "rest_to_rest" else None
         S_F, link_measure = _smallest(_robust_measure(em0, reg, hub, delay, g_aw,
                                                       robustness_plants(model, rules), Ts,
-                                                      floor), 1.0)
+                                                      floor, settle, reg.band), 1.0)
         if link_measure < 1.0:
             # no link-noise intensity meets the rule: say so rather than design silently
             raise DesignError(f"controller.rig.link_noise = {rules.link_noise!r}: no "
                               f"link-noise intensity keeps the end payloads {rules.payload_range}"
                               f" stable as the rule asks (margin {link_measure:.3g} < 1)")
     kf = KalmanFilter.design(em0.with_tip_force(S_F), verify=True)
-    # the reference: the plan's states, or the model's own held response to the table
-    x_ref = tab.x
-    if rules.reference_state == "simulated":
-        X, dX = _hold_response(model, tab.tau, tab.x[0], Ts)
-        x_ref = X
-        if sensors.ideal:
-            z_ref = X.copy()
-        else:
-            z_ref = np.array([sensors.exact(model, x, acc=dx[n_modes + 2:])
-                              for x, dx in zip(X, dX, strict=True)])
-    else:
-        z_ref = tab.for_controller(sensors).z
-    tau = tab.tau[delay:] if delay else tab.tau
+    x_ref, z_ref, tau = _reference_tables(model, sensors, tab, rules, delay)
     loc = locals()
     return tuple(loc[k] for k in _SHARED)
 
@@ -421,32 +485,18 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
     ``design_seconds`` is this call's time: the shared part is designed once for both
     feedbacks."""
     tic = time.perf_counter()
-    (model, Ts, tab, ref, ff_info, m, sigma_w, S_w, w1, w2, w_f, a, filters, kf, reg,
+    (model, Ts, tab, ref, ff_info, path, m, sigma_w, S_w, w1, w2, w_f, a, filters, kf, reg,
      zeta_reg, delay, g_aw, hub, S_F, link_measure, x_ref, z_ref, tau) = _shared_design(
         params, n_modes, nonlinearity, sensors, task, rules)
+    fftab, law_ref = _law_tables(feedback, model, x_ref, z_ref, tau, ref)
     if feedback == "lqg":
         blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
-        fftab = (tau, x_ref, z_ref)
-        law_ref = ref
         law = None
     else:
         if delay:
             raise ConfigError("controller.rig.feedback = 'composite' runs on the current "
                               "estimate: it needs sensors.delay = 0")
         blocks = realization(kf, None, hub, 0, cancel_disturbance=False, estimate_rows=True)
-        # the law reads x_rigid + (estimated deviation from the planned state): its slow
-        # part the hub error, its fast part the fast states' deviation from the plan's
-        N = params.gear_ratio
-        nd = n_modes + 2
-        xr = np.zeros_like(x_ref)
-        xr[:, 1], xr[:, nd + 1] = x_ref[:, 1], x_ref[:, nd + 1]
-        xr[:, 0], xr[:, nd] = N * x_ref[:, 1], N * x_ref[:, nd + 1]
-        fftab = (tau, xr, z_ref)
-        tab_ref = ref.table.copy()
-        tab_ref[:, 3] = 0.0       # no M_s ddtheta*/N in the law: the table holds it
-        law_ref = PlannedReference(tab_ref, ref.source + " (law: no acceleration term)",
-                                   start=ref.start, end=ref.end, t_move_end=ref.t_move_end,
-                                   sine=ref.sine)
         fd = design_flexible(model, Ts, torque_limit=None)
         if not fd.stable:
             raise DesignError("design_flexible finds no stable fast gain for the comparison")
@@ -467,17 +517,19 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
         "reference_state": rules.reference_state, **ff_info,
         "design_seconds": time.perf_counter() - tic}
     return {"model": model, "blocks": blocks, "ff": fftab, "x_ref": x_ref, "ref": law_ref,
-            "law": law, "kf": kf, "reg": reg, "info": info}
+            "law": law, "kf": kf, "reg": reg, "info": info, "path": path, "delay": delay}
 
 
 def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
-               feedback: str = "lqg"):
+               feedback: str = "lqg", coefficients=None):
     """The rig controller on the controller's model for a sensor set and a task.
 
     Returns (:class:`RigController`, info).  ``feedback`` "lqg" (the design of this
     module) or "composite" (the paper's structure on the same estimator, for comparison).
-    An unobservable sensor set, a reference the torque limit cannot follow and a failed
-    plan are refused with one-line errors naming the setting.
+    ``coefficients``: the planned path's transition coefficients in place of the plan's
+    own (the feedback is the same design; :mod:`flexarm.sim.closed_loop_plan` chooses
+    them on the closed loop).  An unobservable sensor set, a reference the torque limit
+    cannot follow and a failed plan are refused with one-line errors naming the setting.
     """
     if feedback not in FEEDBACKS:
         raise ConfigError(f"controller.rig.feedback = {feedback!r} is not allowed; choose "
@@ -485,13 +537,27 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
     key_sensors = replace(sensors, seed=0)
     d = _design(model.params, model.n_modes, model.nonlinearity, key_sensors, task, rules,
                 feedback)
-    tau, x, z = d["ff"]
+    (tau, x, z), ref, x_ref, info = d["ff"], d["ref"], d["x_ref"], dict(d["info"])
+    if coefficients is not None:
+        c = np.asarray(coefficients, float)
+        if c.shape != (len(info["plan_coefficients"]),) or not np.all(np.isfinite(c)):
+            raise ConfigError(f"design_rig coefficients: {c.size} values given; allowed: "
+                              f"{len(info['plan_coefficients'])} finite values (the plan's "
+                              "transition coefficients)")
+        dmodel = d["model"]
+        path = with_coefficients(d["path"], c)
+        tab, pref = _tables(dmodel, path, task, rules, info["torque_margin_Nm"])
+        x_ref, z_ref, tau0 = _reference_tables(dmodel, key_sensors, tab, rules, d["delay"])
+        (tau, x, z), ref = _law_tables(feedback, dmodel, x_ref, z_ref, tau0, pref)
+        info.update(plan_coefficients=[float(v) for v in c],
+                    feedforward_peak_torque_Nm=tab.info["peak_torque_Nm"],
+                    feedforward_torque_tv_per_s=tab.info["torque_tv_per_s"])
     fft = Feedforward(tau, x, z, note=f"model-based, {task.kind.replace('_', '-')}")
     law = None
     if d["law"] is not None:
-        law = d["law"][1].composite(model, d["ref"])
+        law = d["law"][1].composite(model, ref)
     ctrl = RigController(model, d["blocks"], rules.sample_time, sensors, fft,
-                         rules.torque_limit, d["ref"], law=law, kf=d["kf"], reg=d["reg"],
-                         info=d["info"], name="rig" if feedback == "lqg" else "rig_composite",
-                         x_reference=d["x_ref"])
-    return ctrl, dict(d["info"])
+                         rules.torque_limit, ref, law=law, kf=d["kf"], reg=d["reg"],
+                         info=info, name="rig" if feedback == "lqg" else "rig_composite",
+                         x_reference=x_ref)
+    return ctrl, dict(info)

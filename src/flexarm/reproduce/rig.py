@@ -10,7 +10,8 @@ The paper's two tasks, the sine 2 sin(2 pi t) from rest and a 1 rad rest-to-rest
 * the composite on the rig's sensors: the same fuzzy SMC + fast LQR structure on a
   Kalman filter's estimate, with the model-based feedforward (``design_rig``,
   ``feedback="composite"``);
-* the new design, the feedforward with an LQG (``design_rig``, ``feedback="lqg"``).
+* the new design, the feedforward with an LQG (``feedback="lqg"``; a move's path planned
+  on the closed loop, ``flexarm.sim.closed_loop_plan.rig_controller``).
 
 The rig controllers are designed on the nominal model by ``flexarm.control.rig``'s rules
 and measure with ``SensorSet.rig()`` (default resolution and noise, seed 0).
@@ -24,9 +25,10 @@ import numpy as np
 
 from ..arm import ArmModel, SensorSet
 from ..control import Quintic, Sine
-from ..control.rig import RigRules, RigTask, design_rig
+from ..control.rig import RigRules, RigTask
 from ..io.plotting import plot_compare
 from ..sim import Disturbance, FlexiblePlant, run_metrics, simulate
+from ..sim.closed_loop_plan import rig_controller
 from .common import PAPER
 from .common import fmt as _fmt
 from .flexible import paper_design_on
@@ -92,7 +94,7 @@ def _rig_runs(model, sensors, task, rules, dist, kind):
     """The two rig designs on one task: {key: (result, metrics row, info)}."""
     out = {}
     for key, feedback in (("rig_composite", "composite"), ("new_design", "lqg")):
-        ctrl, info = design_rig(model, sensors, task, rules, feedback)
+        ctrl, info = rig_controller(model, sensors, task, rules, feedback)
         res = simulate(FlexiblePlant(model), ctrl, task.duration, dist)
         m = run_metrics(res, 1.0, ctrl.reference, with_tip_vibration=kind == "sine")
         out[key] = (res, _row(m, kind, "rig sensors"), info)

@@ -1,0 +1,209 @@
+r"""A rest-to-rest path chosen on the closed loop: every design payload's *controlled* arm
+ends the move at rest.
+
+The open-loop plan (:func:`flexarm.control.feedforward.rest_to_rest`) leaves each design
+payload's beam at rest under *exact hub tracking*.  On the rig the hub does not track
+exactly: the torque table is the inverse dynamics of the controller's own (nominal)
+model, so on a lighter or heavier arm the hub leaves the path during the move and the
+feedback that pulls it back rings the beam (``docs/rig.md``, "Off-nominal payload").
+Here the same path family (the transition's correction coefficients c) is chosen so
+that the closed loop itself, the controller's feedback block unchanged, leaves the tip
+at rest on each design payload:
+
+.. math::
+
+    \min_c \sum_{p} \sum_{t_k \ge t_e + t_s} u_{tip,p}(t_k; c)^2
+
+over the samples from the move's end t_e plus the settle time t_s (where the residual
+metric starts) for 2 s (its shortest window), on the controller's model with the tip mass at
+the Chebyshev-Lobatto nodes p of the payload range (the ends are where the open-loop
+plan is worst).  The design runs leave out E(t) and the sensors' noise and
+quantisation: E's response changes sign with its phase, so the plan best over E's phase
+is the one designed without it, and the sensor error is not part of the expected
+motion.  Gauss-Newton from the open-loop plan with a forward-difference Jacobian taken
+there once and then updated by Broyden's rank-one secant (the closed loop is nearly
+linear in c).  The Jacobian is ill-conditioned, so a step is taken only where it gains at
+least half of what the linear model predicts, else halved (to 1/16); the solver stops when
+an iteration gains less than 10 % of the cost, finds no such step, or after ``max_iter``.
+
+This is a design step that simulates, so it lives in the simulation layer; the feedback
+and the feedforward are :func:`flexarm.control.rig.design_rig`'s.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ..control.rig import RigRules, RigTask, design_rig
+from ..errors import ConfigError
+from .loop import simulate
+from .plant import FlexiblePlant
+
+__all__ = ["closed_loop_plan", "lobatto_payloads", "rig_controller", "PLANS"]
+
+#: how a rest-to-rest move's path is chosen: on the closed loop (this module) or under
+#: exact hub tracking (:func:`flexarm.control.feedforward.rest_to_rest`)
+PLANS = ("closed_loop", "open_loop")
+
+#: the residual's window after the settle time, s (the residual metric's shortest window)
+WINDOW = 2.0
+#: forward-difference step of the Jacobian, in the coefficients' unit (each correction
+#: term is scaled to a peak hub acceleration of 1 rad/s^2; the move's own is ~6 rad/s^2)
+FD_STEP = 1e-3
+#: the line search's shortest step (a fraction of the Gauss-Newton step), and the least
+#: relative gain in cost for which another iteration is tried
+MIN_STEP = 1.0 / 16
+MIN_GAIN = 0.1
+
+
+def lobatto_payloads(lo: float, hi: float, k: int) -> np.ndarray:
+    """k Chebyshev-Lobatto nodes of [lo, hi] (the ends included), ascending."""
+    if k == 1:
+        return np.array([0.5 * (lo + hi)])
+    i = np.arange(k)
+    return np.sort(0.5 * (lo + hi) + 0.5 * (hi - lo) * np.cos(np.pi * i / (k - 1)))
+
+
+def _quiet(sensors):
+    """The same channels without noise or quantisation (the design runs' measurement)."""
+    if sensors.ideal:
+        return sensors
+    chans = tuple(replace(c, noise_std=0.0, counts_per_rev=0) for c in sensors.channels)
+    return replace(sensors, channels=chans)
+
+
+@functools.lru_cache(maxsize=8)
+def _solve(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
+           feedback: str, payloads: tuple, max_iter: int):
+    from ..arm import ArmModel
+
+    tic = time.perf_counter()
+    model = ArmModel(params, n_modes, nonlinearity)
+    _, info0 = design_rig(model, sensors, task, rules, feedback)
+    quiet = _quiet(sensors)
+    plants = [FlexiblePlant(model.with_params(tip_mass=m)) for m in payloads]
+    t_from = task.move_end + rules.settle_time
+    horizon = t_from + WINDOW
+    runs = 0
+
+    def tips(c):
+        nonlocal runs
+        ctrl, _ = design_rig(model, sensors, task, rules, feedback, coefficients=c)
+        out = []
+        for pl in plants:
+            res = simulate(pl, ctrl, horizon, sensor=quiet)
+            runs += 1
+            if not res.success:
+                raise ConfigError(f"controller.rig.plan = 'closed_loop': the design run on "
+                                  f"tip mass {pl.model.params.tip_mass:g} kg failed "
+                                  f"({res.message})")
+            out.append(res.u_tip[res.t >= t_from - 1e-12])
+        return out
+
+    def stack(parts):
+        return np.concatenate(parts)
+
+    c = np.array(info0["plan_coefficients"], float)
+    r = stack(tips(c))
+    r_open = r
+    J = np.empty((r.size, c.size))
+    for j in range(c.size):
+        e = np.zeros(c.size)
+        e[j] = FD_STEP
+        J[:, j] = (stack(tips(c + e)) - r) / FD_STEP
+    # Gauss-Newton with a ratio-tested line search: the Jacobian is ill-conditioned
+    # (singular values over ~1e6), and on some loops (link_noise = "robust_undamped") the
+    # full step is hundreds of coefficient units long, where the loop is no longer
+    # linear in c; a step is taken where it gains at least half what the linear model
+    # predicts, else halved
+    iterations = 0
+    while iterations < max_iter:
+        iterations += 1
+        dc = -np.linalg.lstsq(J, r, rcond=None)[0]
+        cost = float(r @ r)
+        step = 1.0
+        while step >= MIN_STEP:
+            r_new = stack(tips(c + step * dc))
+            predicted = cost - float(np.sum((r + step * (J @ dc)) ** 2))
+            if cost - float(r_new @ r_new) >= 0.5 * predicted > 0:
+                break
+            step *= 0.5
+        else:
+            break
+        # Broyden's rank-one update: the secant of the step just taken
+        s_c = step * dc
+        J += np.outer(r_new - r - J @ s_c, s_c) / float(s_c @ s_c)
+        c, r = c + s_c, r_new
+        if float(r @ r) > (1.0 - MIN_GAIN) * cost:   # a step that hardly helped: done
+            break
+    parts = tips(c)
+    per = [float(np.abs(p).max()) for p in parts]
+    n_win = parts[0].size
+    open_per = [float(np.abs(r_open[i * n_win:(i + 1) * n_win]).max())
+                for i in range(len(payloads))]
+    return c, {"plan": "closed_loop", "plan_settle_s": float(rules.settle_time),
+               "plan_closed_loop_payloads_kg": [float(m) for m in payloads],
+               "plan_closed_loop_residual_tip_m": per,
+               "plan_open_loop_residual_tip_m": open_per,
+               "plan_closed_loop_iterations": iterations, "plan_closed_loop_runs": runs,
+               "plan_closed_loop_seconds": time.perf_counter() - tic}
+
+
+def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = None,
+                     feedback: str = "lqg", payloads=None, max_iter: int = 6):
+    """The rig controller with its rest-to-rest path chosen on the closed loop.
+
+    Parameters
+    ----------
+    model, sensors, task, rules, feedback
+        As :func:`flexarm.control.rig.design_rig` (the task must be a rest-to-rest move).
+    payloads : sequence of float, optional
+        The design payloads (kg); default ``rules.payload_models`` Chebyshev-Lobatto
+        nodes of ``rules.payload_range``.
+    max_iter : int
+        Gauss-Newton iterations at most.
+
+    Returns
+    -------
+    controller : RigController
+    info : dict
+        ``design_rig``'s, with the plan's: ``plan = "closed_loop"``, the design payloads,
+        each one's largest tip deflection in the window (m) under the closed-loop and the
+        open-loop plan, the iterations, runs and seconds.
+    """
+    rules = RigRules() if rules is None else rules
+    if task.kind != "rest_to_rest":
+        raise ConfigError("controller.rig.plan = 'closed_loop' is for a rest-to-rest move; "
+                          "a sine's path is fixed by its periodic orbit")
+    if payloads is None:
+        payloads = lobatto_payloads(*rules.payload_range, rules.payload_models)
+    payloads = tuple(float(m) for m in payloads)
+    key_sensors = replace(sensors, seed=0)
+    c, extra = _solve(model.params, model.n_modes, model.nonlinearity, key_sensors, task,
+                      rules, feedback, payloads, int(max_iter))
+    ctrl, info = design_rig(model, sensors, task, rules, feedback, coefficients=c)
+    ctrl.info.update(extra)
+    info.update(extra)
+    return ctrl, info
+
+
+def rig_controller(model, sensors, task: RigTask, rules: RigRules | None = None,
+                   feedback: str = "lqg", plan: str = "closed_loop"):
+    """The rig controller as flexarm runs it: a rest-to-rest move with the LQG feedback
+    planned on the closed loop (:func:`closed_loop_plan`) unless ``plan = "open_loop"``;
+    a sine, and the composite comparison, as :func:`flexarm.control.rig.design_rig`
+    plans them (the closed-loop plan is chosen for the LQG's own loop)."""
+    rules = RigRules() if rules is None else rules
+    if plan not in PLANS:
+        raise ConfigError(f"controller.rig.plan = {plan!r} is not allowed; choose one of "
+                          + ", ".join(PLANS))
+    if plan == "closed_loop" and task.kind == "rest_to_rest" and feedback == "lqg":
+        return closed_loop_plan(model, sensors, task, rules, feedback)
+    ctrl, info = design_rig(model, sensors, task, rules, feedback)
+    info["plan"] = "open_loop" if task.kind == "rest_to_rest" else "periodic_orbit"
+    ctrl.info["plan"] = info["plan"]
+    return ctrl, info

@@ -1,0 +1,130 @@
+"""The rest-to-rest path chosen on the closed loop (flexarm.sim.closed_loop_plan): the
+off-nominal payload targets it was built for, its design residuals against the open-loop
+plan's, the coefficient round trip through design_rig, the settle clause of the link-noise
+rule, and the errors of its settings."""
+
+import numpy as np
+import pytest
+
+import flexarm as fa
+from flexarm.arm import SensorSet
+from flexarm.control import analysis
+from flexarm.control.rig import RigRules, RigTask, design_rig
+from flexarm.scenario import build, resolve
+from flexarm.sim.closed_loop_plan import closed_loop_plan, lobatto_payloads, rig_controller
+from flexarm.sim.metrics import run_metrics
+
+P = fa.TABLE_I
+E = fa.Disturbance(20.0, 1.0, entry="acceleration")
+TASK = RigTask.rest_to_rest(duration=3.5)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return fa.ArmModel(P, 2)
+
+
+@pytest.fixture(scope="module")
+def planned(model):
+    return closed_loop_plan(model, SensorSet.rig(), TASK)
+
+
+def test_lobatto_nodes_hold_the_ends_and_are_symmetric():
+    p = lobatto_payloads(0.15, 0.25, 5)
+    assert p[0] == pytest.approx(0.15) and p[-1] == pytest.approx(0.25)
+    assert np.allclose(p + p[::-1], 0.4) and np.all(np.diff(p) > 0)
+    assert lobatto_payloads(0.15, 0.25, 1) == pytest.approx([0.2])
+
+
+@pytest.mark.parametrize("mass", [0.15, 0.2, 0.25])
+def test_the_closed_loop_plan_meets_the_move_targets_across_the_payload_range(planned, mass):
+    """Issue 12's rest-to-rest targets (residual tip 0.02 mm and hub error 0.002 deg from
+    0.5 s after the move; torque TV 30 N m/s) on the n = 2 plant with rig sensors (noise,
+    quantisation, seed 0) and E(t), the controller designed for 0.2 kg.  The open-loop
+    plan missed them at the range ends (0.03 mm at 0.25 kg before the settle clause,
+    0.3 mm at 0.15 kg after it); measured 0.006 / 0.002 / 0.008 mm, hub <= 0.0004 deg.
+    The bound leaves 2x on the worst end: the noise draw moves these by ~10%."""
+    ctrl, _ = planned
+    pl = fa.FlexiblePlant(fa.ArmModel(P.replace(tip_mass=mass), 2))
+    res = fa.simulate(pl, ctrl, TASK.duration, E)
+    m = run_metrics(res, 1.0, ctrl.reference)
+    assert res.success
+    assert m["residual_tip_mm"] <= 0.02 and m["hub_error_deg"] <= 0.002
+    assert m["torque_tv_per_s"] <= 30 and m["max_abs_torque_Nm"] <= 1.91
+
+
+def test_the_design_residual_is_the_open_loop_plans_worst_cut_twentyfold(planned):
+    """The quiet design runs (no E, no sensor noise) on the five Lobatto payloads: the
+    open-loop plan is exact on the nominal 0.2 kg (7e-9 m) and leaves 0.34 mm at 0.15 kg;
+    the closed-loop plan trades the nominal's exactness for the worst case, measured
+    1.5e-6 m everywhere (200x less at the worst, 13x under the 0.02 mm target)."""
+    _, info = planned
+    closed = np.array(info["plan_closed_loop_residual_tip_m"])
+    open_ = np.array(info["plan_open_loop_residual_tip_m"])
+    assert info["plan"] == "closed_loop" and len(closed) == 5
+    assert closed[[0, -1]].max() < open_[[0, -1]].min()
+    assert closed.max() * 20 < open_.max() and closed.max() < 5e-6
+    assert 1 <= info["plan_closed_loop_iterations"] <= 6
+
+
+def test_design_rig_rebuilds_its_own_tables_from_its_own_coefficients(model):
+    """design_rig(coefficients=c) with the open-loop plan's own c reproduces that plan's
+    torque table to rounding: the rebuild path is the plan's, not a second one."""
+    sensors = SensorSet.rig()
+    ctrl, info = design_rig(model, sensors, TASK)
+    again, info2 = design_rig(model, sensors, TASK, coefficients=info["plan_coefficients"])
+    for a, b in ((ctrl.feedforward.tau, again.feedforward.tau),
+                 (ctrl.feedforward.z, again.feedforward.z)):
+        assert a.shape == b.shape
+        assert np.allclose(a, b, rtol=0, atol=1e-12 * np.abs(a).max())
+    assert info2["plan_coefficients"] == pytest.approx(info["plan_coefficients"])
+
+
+def test_bad_coefficients_and_a_sine_are_refused_in_one_line(model):
+    sensors = SensorSet.rig()
+    _, info = design_rig(model, sensors, TASK)
+    n = len(info["plan_coefficients"])
+    msg = "coefficients: {} values given; allowed: {} finite"
+    with pytest.raises(fa.ConfigError, match=msg.format(n - 1, n)):
+        design_rig(model, sensors, TASK, coefficients=np.zeros(n - 1))
+    with pytest.raises(fa.ConfigError, match=msg.format(n, n)):
+        design_rig(model, sensors, TASK, coefficients=np.full(n, np.nan))
+    with pytest.raises(fa.ConfigError, match="plan = 'closed_loop' is for a rest-to-rest"):
+        closed_loop_plan(model, sensors, RigTask.sine())
+    with pytest.raises(fa.ConfigError, match="plan = 'x' is not allowed"):
+        rig_controller(model, sensors, TASK, plan="x")
+
+
+def test_the_scenario_plan_setting_is_checked_and_reaches_the_controller():
+    raw = {"controller": {"type": "rig", "rig": {"plan": "x"}}, "reference": {"type": "sine"},
+           "sensors": {}}
+    with pytest.raises(fa.ConfigError, match=r"controller.rig.plan = 'x' is not allowed"):
+        resolve(raw)
+    raw["controller"]["rig"] = {"settle_time": 11.0}
+    with pytest.raises(fa.ConfigError,
+                       match=r"rig.settle_time = 11 is out of range: allowed 0.01 to 10"):
+        resolve(raw)
+    raw["controller"]["rig"] = {"plan": "open_loop"}
+    raw["reference"] = {"type": "quintic", "start": 0.0, "end": 1.0, "move_duration": 1.0}
+    st = resolve(raw)
+    assert st["controller"]["rig"]["plan"] == "open_loop"
+    assert build(st).controller.info["plan"] == "open_loop"
+
+
+def test_the_settle_clause_makes_the_band_modes_decay_on_the_end_plants(planned):
+    """The robust link-noise rule's settle clause: for a move, every closed-loop pole of
+    the end plants (0.15 and 0.25 kg, modal damping 0.001) with 0.5 omega_1 <= |s| <=
+    62.3 rad/s (the regulator's band) decays at 1/settle_time = 2 /s or faster, so what
+    the move leaves in the loop is gone by the residual window."""
+    ctrl, _ = planned
+    rules = RigRules()
+    for m in (0.15, 0.25):
+        pe = fa.ArmModel(P.replace(tip_mass=m, modal_damping=0.001), 2)
+        _, z, _ = analysis.measured_closed_loop(ctrl, pe)
+        s = np.log(z.astype(complex)) / 1e-3
+        w1 = pe.chain_frequencies()[0]
+        band = (np.abs(s) >= 0.5 * w1) & (np.abs(s) <= 62.3)
+        assert band.any()
+        assert np.all(-s[band].real >= 1.0 / rules.settle_time - 1e-6)
+    with pytest.raises(fa.ConfigError, match=r"settle_time = 0.0 is out of range: allowed 0.01"):
+        RigRules(settle_time=0.0)
