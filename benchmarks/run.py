@@ -395,7 +395,9 @@ def bench_cli(do_reproduce, modes_reps=3):
     out = {}
     with tempfile.TemporaryDirectory(prefix="flexarm-bench-") as tmp:
         tmp = Path(tmp)
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba-cache"), MPLBACKEND="Agg")
+        # cold: numba compiles and the closed-loop plan is designed; warm: both cached
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba-cache"),
+                   FLEXARM_CACHE_DIR=str(tmp / "design-cache"), MPLBACKEND="Agg")
         # flexarm modes, first with the empty cache: it should not compile anything
         modes = [_run_cli([exe, "modes"], env, tmp) for _ in range(modes_reps)]
         cache_files = list((tmp / "numba-cache").rglob("*.nbi"))
@@ -702,9 +704,11 @@ def report(r):
           "noise of a shared machine, so it can come out negative: read it as "
           "'a few us at most').", ""]
     md = cli["modes"]
-    L += ["## Command line, cold and warm numba cache", "",
-          "Subprocesses of the installed `flexarm`, `NUMBA_CACHE_DIR` set to a fresh empty "
-          "directory (cold) and reused (warm). One repetition each for `reproduce`.", "",
+    L += ["## Command line, cold and warm caches", "",
+          "Subprocesses of the installed `flexarm`, `NUMBA_CACHE_DIR` and "
+          "`FLEXARM_CACHE_DIR` (the closed-loop plan of the rig's move, "
+          "`flexarm._design_cache`) set to fresh empty directories (cold) and reused "
+          "(warm). One repetition each for `reproduce`.", "",
           "| command | wall [s] | CPU [s] | exit |", "|---|---|---|---|",
           f"| `flexarm modes` (x{md['reps']}) | {fmt_t(md, spec='.3f')} | "
           f"{md['cpu_median_s']:.2f} | {md['returncode']} |"]
@@ -714,7 +718,8 @@ def report(r):
               f"{rp['cold']['cpu_s']:.1f} | {rp['cold']['returncode']} |",
               f"| `flexarm reproduce`, warm cache | {rp['warm']['wall_s']:.1f} | "
               f"{rp['warm']['cpu_s']:.1f} | {rp['warm']['returncode']} |", "",
-              f"JIT cost of `reproduce` (cold - warm wall): {rp['jit_cost_s']:.1f} s."]
+              f"Cost of the cold caches in `reproduce` (cold - warm wall: numba compiling "
+              f"and the closed-loop plan designed): {rp['jit_cost_s']:.1f} s."]
     if "reproduce" in cli and cli["reproduce"].get("animations"):
         L += ["", "Of the warm `reproduce`, its two GIFs (`report.md`, 'Animations'): "
               + ", ".join(f"{k} {v['frames']} frames at {v['fps']:g} fps in "

@@ -1,8 +1,22 @@
 """Fixtures shared by several test modules."""
 
 import json
+import os
 
 import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fresh_design_cache(tmp_path_factory):
+    """Every design is computed in the test session, not read from the user's cache
+    (flexarm._design_cache); the subprocesses the tests start inherit the folder."""
+    old = os.environ.get("FLEXARM_CACHE_DIR")
+    os.environ["FLEXARM_CACHE_DIR"] = str(tmp_path_factory.mktemp("design-cache"))
+    yield
+    if old is None:
+        os.environ.pop("FLEXARM_CACHE_DIR", None)
+    else:
+        os.environ["FLEXARM_CACHE_DIR"] = old
 
 
 @pytest.fixture(scope="session")

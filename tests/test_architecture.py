@@ -21,7 +21,7 @@ SRC = Path(flexarm.__file__).resolve().parent
 #: layer of each top-level module or subpackage; a module may import its own layer and
 #: those below it.  The package root (the public facade) is not a layer: nothing imports it.
 LAYERS = {
-    "flexarm.errors": 0, "flexarm._jit": 0, "flexarm._version": 0,
+    "flexarm.errors": 0, "flexarm._jit": 0, "flexarm._version": 0, "flexarm._design_cache": 0,
     "flexarm.arm": 1,
     "flexarm.control": 2,
     "flexarm.sim": 3,

@@ -128,3 +128,31 @@ def test_the_settle_clause_makes_the_band_modes_decay_on_the_end_plants(planned)
         assert np.all(-s[band].real >= 1.0 / rules.settle_time - 1e-6)
     with pytest.raises(fa.ConfigError, match=r"settle_time = 0.0 is out of range: allowed 0.01"):
         RigRules(settle_time=0.0)
+
+
+def test_the_plan_is_kept_on_disk_keyed_by_its_inputs(model, monkeypatch, tmp_path):
+    """A second design in a fresh process reads the coefficients back (the same to the
+    bit); other inputs, a corrupt file and FLEXARM_CACHE_DIR=off are misses."""
+    from flexarm import _design_cache
+    from flexarm.sim import closed_loop_plan as clp
+
+    monkeypatch.setenv("FLEXARM_CACHE_DIR", str(tmp_path))
+    sensors, pays = SensorSet.rig(), (0.2,)
+    clp._solve.cache_clear()
+    _, first = closed_loop_plan(model, sensors, TASK, payloads=pays, max_iter=1)
+    files = list(tmp_path.rglob("closed_loop_plan-*.json"))
+    assert first["plan_cache"] == "computed" and len(files) == 1
+    assert files[0].parent.name == _design_cache.code_hash()
+    clp._solve.cache_clear()                      # as a new process would be
+    _, again = closed_loop_plan(model, sensors, TASK, payloads=pays, max_iter=1)
+    assert again["plan_cache"] == "hit"
+    assert again["plan_coefficients"] == first["plan_coefficients"]
+    files[0].write_text("{not json")
+    clp._solve.cache_clear()
+    _, third = closed_loop_plan(model, sensors, TASK, payloads=pays, max_iter=1)
+    assert third["plan_cache"] == "computed"
+    assert third["plan_coefficients"] == first["plan_coefficients"]
+    monkeypatch.setenv("FLEXARM_CACHE_DIR", "off")
+    assert _design_cache.folder() is None
+    assert _design_cache.load("closed_loop_plan", "x") is None
+    clp._solve.cache_clear()

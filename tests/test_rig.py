@@ -237,6 +237,7 @@ def test_rig_scenarios_meet_the_nominal_targets():
     m = sc.metrics(sc.run())
     assert m["residual_tip_mm"] <= 0.02 and m["hub_error_deg"] <= 0.002
     assert m["torque_tv_per_s"] <= 30 and m["tip_vibration_mm"] is None
+    assert m["design"]["plan"] == "closed_loop" and m["design"]["plan_settle_s"] == 0.5
 
 
 def _raw(**ctrl):

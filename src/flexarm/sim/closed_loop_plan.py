@@ -38,6 +38,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import _design_cache
 from ..control.rig import RigRules, RigTask, design_rig
 from ..errors import ConfigError
 from .loop import simulate
@@ -77,8 +78,21 @@ def _quiet(sensors):
 
 
 @functools.lru_cache(maxsize=8)
-def _solve(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
-           feedback: str, payloads: tuple, max_iter: int):
+def _solve(*args):
+    """(coefficients, info) of :func:`_compute`, kept in memory and on disk
+    (:mod:`flexarm._design_cache`: keyed by the inputs' repr and the code)."""
+    key = repr(args)
+    hit = _design_cache.load("closed_loop_plan", key)
+    if hit is not None:
+        return np.array(hit["coefficients"], float), {**hit["info"], "plan_cache": "hit"}
+    c, info = _compute(*args)
+    _design_cache.store("closed_loop_plan", key,
+                        {"coefficients": [float(v) for v in c], "info": info})
+    return c, {**info, "plan_cache": "computed"}
+
+
+def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
+             feedback: str, payloads: tuple, max_iter: int):
     from ..arm import ArmModel
 
     tic = time.perf_counter()
@@ -173,7 +187,9 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
     info : dict
         ``design_rig``'s, with the plan's: ``plan = "closed_loop"``, the design payloads,
         each one's largest tip deflection in the window (m) under the closed-loop and the
-        open-loop plan, the iterations, runs and seconds.
+        open-loop plan, the iterations, runs and seconds, and ``plan_cache``: "computed",
+        or "hit" when the coefficients were read from the design cache
+        (:mod:`flexarm._design_cache`; the seconds are then the original design's).
     """
     rules = RigRules() if rules is None else rules
     if task.kind != "rest_to_rest":
