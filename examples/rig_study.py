@@ -1,8 +1,9 @@
 """The rig controller against every target of issue 12 (the numbers of docs/rig.md).
 
-    python examples/rig_study.py [sine] [r2r] [hold] [compare] [variants] [--json FILE]
+    python examples/rig_study.py [sine] [r2r] [hold] [linear] [compare] [variants] [undamped]
+                                  [--json FILE]
 
-Default plant "stiffened", rig sensors at default resolution and noise (seed 0),
+Default plant "elastica", rig sensors at default resolution and noise (seed 0),
 E(t) = 20 sin t (acceleration entry), |tau| <= 1.91 N m, Ts = 1 ms; the controller is
 always designed on the nominal n = 2 model, and only the plant changes.  Prints one line
 per case; ``--json`` writes them all.
@@ -20,6 +21,7 @@ import flexarm as fa
 from flexarm.arm import SensorSet
 from flexarm.control import analysis
 from flexarm.control.rig import RigRules, RigTask, design_rig
+from flexarm.sim.closed_loop_plan import rig_controller
 from flexarm.sim.metrics import run_metrics
 
 P = fa.TABLE_I
@@ -37,7 +39,8 @@ R2R_CASES = [("n2 m0.15", 2, {"tip_mass": 0.15}), ("n2 m0.2", 2, {}),
              ("n2 m0.25", 2, {"tip_mass": 0.25}), ("n4 m0.15", 4, {"tip_mass": 0.15}),
              ("n4 m0.2", 4, {}), ("n4 m0.25", 4, {"tip_mass": 0.25}),
              ("n2 K x0.7", 2, {"gear_stiffness": 0.7 * K}),
-             ("n2 K x1.5", 2, {"gear_stiffness": 1.5 * K})]
+             ("n2 K x1.5", 2, {"gear_stiffness": 1.5 * K}),
+             ("n2 m0.175", 2, {"tip_mass": 0.175}), ("n2 m0.225", 2, {"tip_mass": 0.225})]
 
 
 def plant(n, **changes):
@@ -83,10 +86,11 @@ def sine(rules=None, feedback="lqg", cases=SINE_CASES, duration=5.0):
     return out
 
 
-def rest_to_rest(rules=None, feedback="lqg", cases=R2R_CASES, duration=3.5):
+def rest_to_rest(rules=None, feedback="lqg", cases=R2R_CASES, duration=3.5,
+                 plan="closed_loop"):
     rules = RigRules() if rules is None else rules
-    ctrl, info = design_rig(DESIGN, SENSORS, RigTask.rest_to_rest(duration=duration), rules,
-                            feedback)
+    ctrl, info = rig_controller(DESIGN, SENSORS, RigTask.rest_to_rest(duration=duration),
+                                rules, feedback, plan)
     out = {"design": info}
     for label, n, ch in cases:
         out[label], _ = run(ctrl, plant(n, **ch), duration)
@@ -98,7 +102,7 @@ def hold(rules=None, masses=(0.2,)):
     """n = 8, modal damping 0.001: the move, then 20 s of hold, per 2 s block."""
     rules = RigRules() if rules is None else rules
     duration = 21.5
-    ctrl, _ = design_rig(DESIGN, SENSORS, RigTask.rest_to_rest(duration=duration), rules)
+    ctrl, _ = rig_controller(DESIGN, SENSORS, RigTask.rest_to_rest(duration=duration), rules)
     out = {}
     for mass in masses:
         pl = plant(8, modal_damping=0.001, tip_mass=mass)
@@ -122,7 +126,7 @@ def linear(rules=None):
     rules = RigRules() if rules is None else rules
     out = {}
     for kind, task in (("sine", RigTask.sine()), ("r2r", RigTask.rest_to_rest())):
-        ctrl, _ = design_rig(DESIGN, SENSORS, task, rules)
+        ctrl, _ = rig_controller(DESIGN, SENSORS, task, rules)
         for n in (2, 4, 8):
             for zeta in (0.001, 0.0):
                 for mass in (0.15, 0.2, 0.25):
@@ -166,6 +170,11 @@ def main(argv):
         for k in (1, 3):
             results[f"r2r_k{k}"] = rest_to_rest(RigRules(payload_models=k),
                                                 cases=R2R_CASES[:3])
+        results["r2r_open_loop_plan"] = rest_to_rest(plan="open_loop", cases=R2R_CASES[:5])
+    if "undamped" in which:
+        und = RigRules(link_noise="robust_undamped")
+        results["sine_robust_undamped"] = sine(und)
+        results["r2r_robust_undamped"] = rest_to_rest(und, cases=R2R_CASES[:3] + R2R_CASES[6:8])
     if "--json" in argv:
         path = argv[argv.index("--json") + 1]
         with open(path, "w") as fh:
