@@ -156,3 +156,13 @@ def test_the_plan_is_kept_on_disk_keyed_by_its_inputs(model, monkeypatch, tmp_pa
     assert _design_cache.folder() is None
     assert _design_cache.load("closed_loop_plan", "x") is None
     clp._solve.cache_clear()
+
+
+def test_flexarm_simulate_says_what_the_plan_cost(tmp_path, capsys):
+    from flexarm.cli import main
+
+    scen = fa.__file__.rsplit("/src/", 1)[0] + "/scenarios/rig_rest_to_rest.toml"
+    assert main(["simulate", scen, "--out", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("the move's path, planned on the closed loop: ")
+    assert ("read from the design cache" in out) or ("runs; kept in the design cache" in out)

@@ -180,6 +180,13 @@ def cmd_simulate(args) -> int:
     path = Path(args.scenario)
     settings = resolve(load_toml(path), path.parent)
     sc = build(settings)
+    info = getattr(sc.controller, "info", None) or {}
+    if info.get("plan") == "closed_loop":
+        # the one design step that takes seconds: say what it cost, or that it did not
+        how = ("read from the design cache" if info.get("plan_cache") == "hit" else
+               f"designed in {info['plan_closed_loop_seconds']:.1f} s "
+               f"({info['plan_closed_loop_runs']} runs; kept in the design cache)")
+        print(f"the move's path, planned on the closed loop: {how}")
     res = sc.run()
     metrics = sc.metrics(res)
     metrics["plant"] = res.plant

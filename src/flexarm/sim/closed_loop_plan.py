@@ -24,7 +24,8 @@ motion.  Gauss-Newton from the open-loop plan with a forward-difference Jacobian
 there once and then updated by Broyden's rank-one secant (the closed loop is nearly
 linear in c).  The Jacobian is ill-conditioned, so a step is taken only where it gains at
 least half of what the linear model predicts, else halved (to 1/16); the solver stops when
-an iteration gains less than 10 % of the cost, finds no such step, or after ``max_iter``.
+an iteration gains, or its linear model promises, less than 10 % of the cost, when no
+step passes, or after ``max_iter``.
 
 This is a design step that simulates, so it lives in the simulation layer; the feedback
 and the feedforward are :func:`flexarm.control.rig.design_rig`'s.
@@ -134,11 +135,12 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
     # full step is hundreds of coefficient units long, where the loop is no longer
     # linear in c; a step is taken where it gains at least half what the linear model
     # predicts, else halved
-    iterations = 0
-    while iterations < max_iter:
-        iterations += 1
+    iterations = 0                      # the steps taken
+    for _ in range(max_iter):
         dc = -np.linalg.lstsq(J, r, rcond=None)[0]
         cost = float(r @ r)
+        if cost - float(np.sum((r + J @ dc) ** 2)) < MIN_GAIN * cost:
+            break                       # the linear model itself promises too little
         step = 1.0
         while step >= MIN_STEP:
             r_new = stack(tips(c + step * dc))
@@ -148,6 +150,7 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
             step *= 0.5
         else:
             break
+        iterations += 1
         # Broyden's rank-one update: the secant of the step just taken
         s_c = step * dc
         J += np.outer(r_new - r - J @ s_c, s_c) / float(s_c @ s_c)
