@@ -1,6 +1,6 @@
 """Designs that simulate, kept on disk between runs, keyed by their inputs and the code.
 
-The closed-loop plan (:mod:`flexarm.sim.closed_loop_plan`) costs some 130 simulations;
+The closed-loop plan (:mod:`flexarm.sim.closed_loop_plan`) costs some 125 simulations;
 its result is a few numbers, a deterministic function of its inputs, of flexarm's own
 source and of the numerical libraries.  It is kept as JSON in
 ``<FLEXARM_CACHE_DIR or ~/.cache/flexarm-designs>/<code hash>/<kind>-<input hash>.json``,

@@ -41,7 +41,7 @@ import numpy as np
 
 from .. import _design_cache
 from ..control.rig import RigRules, RigTask, design_rig
-from ..errors import ConfigError
+from ..errors import ConfigError, DesignError
 from .loop import simulate
 from .plant import FlexiblePlant
 
@@ -113,7 +113,7 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
             res = simulate(pl, ctrl, horizon, sensor=quiet)
             runs += 1
             if not res.success:
-                raise ConfigError(f"controller.rig.plan = 'closed_loop': the design run on "
+                raise DesignError(f"controller.rig.plan = 'closed_loop': the design run on "
                                   f"tip mass {pl.model.params.tip_mass:g} kg failed "
                                   f"({res.message})")
             out.append(res.u_tip[res.t >= t_from - 1e-12])
@@ -157,11 +157,9 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
         c, r = c + s_c, r_new
         if float(r @ r) > (1.0 - MIN_GAIN) * cost:   # a step that hardly helped: done
             break
-    parts = tips(c)
-    per = [float(np.abs(p).max()) for p in parts]
-    n_win = parts[0].size
-    open_per = [float(np.abs(r_open[i * n_win:(i + 1) * n_win]).max())
-                for i in range(len(payloads))]
+    # every payload's window has the same samples: one row each
+    per = [float(v) for v in np.abs(r.reshape(len(payloads), -1)).max(axis=1)]
+    open_per = [float(v) for v in np.abs(r_open.reshape(len(payloads), -1)).max(axis=1)]
     return c, {"plan": "closed_loop", "plan_settle_s": float(rules.settle_time),
                "plan_closed_loop_payloads_kg": [float(m) for m in payloads],
                "plan_closed_loop_residual_tip_m": per,
