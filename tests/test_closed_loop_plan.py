@@ -166,3 +166,4 @@ def test_flexarm_simulate_says_what_the_plan_cost(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.startswith("the move's path, planned on the closed loop: ")
     assert ("read from the design cache" in out) or ("runs; kept in the design cache" in out)
+    assert "; worst design-run tip residual 1.5e-06 m, open-loop plan 0.00034 m\n" in out

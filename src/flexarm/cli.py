@@ -186,7 +186,9 @@ def cmd_simulate(args) -> int:
         how = ("read from the design cache" if info.get("plan_cache") == "hit" else
                f"designed in {info['plan_closed_loop_seconds']:.1f} s "
                f"({info['plan_closed_loop_runs']} runs; kept in the design cache)")
-        print(f"the move's path, planned on the closed loop: {how}")
+        print(f"the move's path, planned on the closed loop: {how}; worst design-run tip "
+              f"residual {max(info['plan_closed_loop_residual_tip_m']):.2g} m, open-loop "
+              f"plan {max(info['plan_open_loop_residual_tip_m']):.2g} m")
     res = sc.run()
     metrics = sc.metrics(res)
     metrics["plant"] = res.plant

@@ -23,9 +23,10 @@ is the one designed without it, and the sensor error is not part of the expected
 motion.  Gauss-Newton from the open-loop plan with a forward-difference Jacobian taken
 there once and then updated by Broyden's rank-one secant (the closed loop is nearly
 linear in c).  The Jacobian is ill-conditioned, so a step is taken only where it gains at
-least half of what the linear model predicts, else halved (to 1/16); the solver stops when
-an iteration gains, or its linear model promises, less than 10 % of the cost, when no
-step passes, or after ``max_iter``.
+least half of what the linear model predicts, else halved (to 1/16); when no step passes,
+the Jacobian is taken afresh once.  The solver stops when a step gains, or its linear
+model promises, less than 10 % of the cost, when no step passes on a fresh Jacobian, or
+after ``max_iter`` steps.
 
 This is a design step that simulates, so it lives in the simulation layer; the feedback
 and the feedforward are :func:`flexarm.control.rig.design_rig`'s.
@@ -60,6 +61,8 @@ FD_STEP = 1e-3
 #: relative gain in cost for which another iteration is tried
 MIN_STEP = 1.0 / 16
 MIN_GAIN = 0.1
+#: how many times the Jacobian is taken afresh when no step passes (100 runs each)
+MAX_REFRESH = 1
 
 
 def lobatto_payloads(lo: float, hi: float, k: int) -> np.ndarray:
@@ -125,18 +128,24 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
     c = np.array(info0["plan_coefficients"], float)
     r = stack(tips(c))
     r_open = r
-    J = np.empty((r.size, c.size))
-    for j in range(c.size):
-        e = np.zeros(c.size)
-        e[j] = FD_STEP
-        J[:, j] = (stack(tips(c + e)) - r) / FD_STEP
+    def jacobian(c, r):
+        J = np.empty((r.size, c.size))
+        for j in range(c.size):
+            e = np.zeros(c.size)
+            e[j] = FD_STEP
+            J[:, j] = (stack(tips(c + e)) - r) / FD_STEP
+        return J
+
     # Gauss-Newton with a ratio-tested line search: the Jacobian is ill-conditioned
-    # (singular values over ~1e6), and on some loops (link_noise = "robust_undamped") the
-    # full step is hundreds of coefficient units long, where the loop is no longer
-    # linear in c; a step is taken where it gains at least half what the linear model
-    # predicts, else halved
+    # (singular values over ~1e6), and on some loops (a faster move, link_noise =
+    # "robust_undamped") the full step is hundreds of coefficient units long, where the
+    # loop is no longer linear in c; a step is taken where it gains at least half what
+    # the linear model predicts, else halved.  Broyden's secant keeps the Jacobian along
+    # the steps taken only; when no step passes, the Jacobian is taken afresh, once.
+    J = jacobian(c, r)
+    fresh, refreshes = True, 0
     iterations = 0                      # the steps taken
-    for _ in range(max_iter):
+    for _ in range(max_iter + MAX_REFRESH):
         dc = -np.linalg.lstsq(J, r, rcond=None)[0]
         cost = float(r @ r)
         if cost - float(np.sum((r + J @ dc) ** 2)) < MIN_GAIN * cost:
@@ -149,14 +158,17 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
                 break
             step *= 0.5
         else:
-            break
+            if fresh or refreshes >= MAX_REFRESH:
+                break
+            J, fresh, refreshes = jacobian(c, r), True, refreshes + 1
+            continue
         iterations += 1
-        # Broyden's rank-one update: the secant of the step just taken
         s_c = step * dc
         J += np.outer(r_new - r - J @ s_c, s_c) / float(s_c @ s_c)
+        fresh = False
         c, r = c + s_c, r_new
-        if float(r @ r) > (1.0 - MIN_GAIN) * cost:   # a step that hardly helped: done
-            break
+        if float(r @ r) > (1.0 - MIN_GAIN) * cost or iterations >= max_iter:
+            break                       # a step that hardly helped, or the last one
     # every payload's window has the same samples: one row each
     per = [float(v) for v in np.abs(r.reshape(len(payloads), -1)).max(axis=1)]
     open_per = [float(v) for v in np.abs(r_open.reshape(len(payloads), -1)).max(axis=1)]
