@@ -167,3 +167,27 @@ def test_flexarm_simulate_says_what_the_plan_cost(tmp_path, capsys):
     assert out.startswith("the move's path, planned on the closed loop: ")
     assert ("read from the design cache" in out) or ("runs; kept in the design cache" in out)
     assert "; worst design-run tip residual 1.5e-06 m, open-loop plan 0.00034 m\n" in out
+
+
+def test_the_move_then_20_s_of_hold_on_an_n8_plant_does_not_grow(model, planned):
+    """Issue 12's many-mode target: the n = 2 design on an n = 8 plant with modal damping
+    0.001, E(t) on, rig sensors: the move, then 20 s at 1 rad.  Per 4 s block from 1.5 s
+    the hub error, the torque TV and the tip stay where they start (measured 3.6e-4 /
+    3.7e-4 / 4.0e-4 / 3.2e-4 / 4.0e-4 deg, TV 0.028-0.034 N m/s, tip 0.0032-0.0047 mm):
+    asserted within 1.5x of the first block (the noise moves them by ~20 %) and under the
+    targets.  The 21.5 s task reuses the 3.5 s one's plan (its duration is not part of
+    the plan), so this costs only its own run (~10 s)."""
+    ctrl, info = closed_loop_plan(model, SensorSet.rig(), RigTask.rest_to_rest(duration=21.5))
+    assert info["plan_coefficients"] == planned[1]["plan_coefficients"]
+    pl = fa.FlexiblePlant(fa.ArmModel(P.replace(modal_damping=0.001), 8))
+    res = fa.simulate(pl, ctrl, 21.5, E)
+    assert res.success
+    t, e, tau, tip = res.t[:-1], np.degrees(res.error[:-1]), res.tau[:-1], res.u_tip[:-1]
+    blocks = []
+    for b0 in np.arange(1.5, 21.5 - 1e-9, 4.0):
+        w = (t >= b0) & (t < b0 + 4.0)
+        blocks.append((np.abs(e[w]).max(), np.abs(np.diff(tau[w])).sum() / 4.0,
+                       np.abs(tip[w]).max()))
+    blocks = np.array(blocks)
+    assert np.all(blocks[1:] <= 1.5 * blocks[0])
+    assert blocks[:, 0].max() <= 0.002 and blocks[:, 1].max() <= 30

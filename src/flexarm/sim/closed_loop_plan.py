@@ -212,7 +212,11 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         payloads = lobatto_payloads(*rules.payload_range, rules.payload_models)
     payloads = tuple(float(m) for m in payloads)
     key_sensors = replace(sensors, seed=0)
-    c, extra = _solve(model.params, model.n_modes, model.nonlinearity, key_sensors, task,
+    # the plan ends at the move (its tables then hold rest), and the design runs at the
+    # residual window's end: the run's own duration does not enter, so one design serves
+    # a move held for any time
+    key_task = replace(task, duration=task.move_end + rules.settle_time + WINDOW)
+    c, extra = _solve(model.params, model.n_modes, model.nonlinearity, key_sensors, key_task,
                       rules, feedback, payloads, int(max_iter))
     ctrl, info = design_rig(model, sensors, task, rules, feedback, coefficients=c)
     ctrl.info.update(extra)
