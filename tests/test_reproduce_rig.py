@@ -67,3 +67,21 @@ def test_rig_table_rows_settings_and_figures(quick_reproduce):
     assert st["sensors"]["joint_encoder"]["counts_per_rev"] == 2**20
     assert st["rules"]["torque_limit"] == 1.91 and st["tasks"]["sine"]["kind"] == "sine"
     assert st["design"]["sine"]["new_design"]["feedback"] == "lqg"
+
+
+def test_rig_off_nominal_table_holds_the_move_targets_and_says_the_sines_miss(quick_reproduce):
+    """The off-nominal table: the move with the closed-loop plan meets 0.02 mm and 0.002
+    deg at every plant payload (measured <= 0.009 mm, 0.0004 deg), where the open-loop
+    plan misses at 0.15 kg (0.34 mm); the sine's hub error off nominal is reported as it
+    is (0.23 / 0.34 deg at 0.15 / 0.25 kg in a 5 s run), far above nominal."""
+    out, m = quick_reproduce
+    p = m["rig"]["payloads"]
+    assert p["tip_mass_kg"] == [0.15, 0.175, 0.2, 0.225, 0.25]
+    assert max(p["move_closed_loop_residual_tip_mm"]) <= 0.02
+    assert max(p["move_closed_loop_hub_error_deg"]) <= 0.002
+    assert p["move_open_loop_residual_tip_mm"][0] > 0.02
+    sine = p["sine_max_abs_error_deg"]
+    assert sine[2] <= 0.002 and min(sine[0], sine[-1]) > 0.005
+    section = (out / "report.md").read_text().split("### Off the nominal payload")[1]
+    assert "| 0.15 |" in section and "](rig_payloads.png)" in section
+    assert (out / "rig_payloads.png").stat().st_size > 1000

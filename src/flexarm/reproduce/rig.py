@@ -14,7 +14,8 @@ The paper's two tasks, the sine 2 sin(2 pi t) from rest and a 1 rad rest-to-rest
   on the closed loop, ``flexarm.sim.closed_loop_plan.rig_controller``).
 
 The rig controllers are designed on the nominal model by ``flexarm.control.rig``'s rules
-and measure with ``SensorSet.rig()`` (default resolution and noise, seed 0).
+and measure with ``SensorSet.rig()`` (default resolution and noise, seed 0).  Then the new
+design off the nominal payload: plants of 0.15-0.25 kg, the controller unchanged.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ RIG_ROWS = (("paper_design", "paper design (fuzzy SMC + LQR)", "state (ideal)"),
 
 #: rest-to-rest run length, s: the move (1 s), then the residual window from 1.5 s
 R2R_DURATION = 3.5
+
+#: the plants' payloads of the off-nominal table (kg): issue 12's range, its quarter points
+PAYLOADS = (0.15, 0.175, 0.2, 0.225, 0.25)
 
 #: the metrics kept per row and task
 _KEEP = {"sine": ("status", "message", "max_abs_error_deg", "tip_vibration_mm",
@@ -101,6 +105,28 @@ def _rig_runs(model, sensors, task, rules, dist, kind):
     return out
 
 
+def _payload_runs(model, sensors, tasks, rules, dist):
+    """The new design, its model kept at the nominal payload, on plants of each of
+    :data:`PAYLOADS`: the sine's hub error, and the move's residual tip and hub error with
+    the closed-loop plan (the default) and the open-loop one.  {key: [value per payload]}."""
+    move = tasks["rest_to_rest"]
+    ctrls = {"sine": rig_controller(model, sensors, tasks["sine"], rules)[0],
+             "move_closed_loop": rig_controller(model, sensors, move, rules)[0],
+             "move_open_loop": rig_controller(model, sensors, move, rules,
+                                              plan="open_loop")[0]}
+    out: dict = {"tip_mass_kg": list(PAYLOADS)}
+    for mass in PAYLOADS:
+        plant = FlexiblePlant(model.with_params(tip_mass=mass))
+        for key, ctrl in ctrls.items():
+            task = tasks["sine"] if key == "sine" else move
+            m = run_metrics(simulate(plant, ctrl, task.duration, dist), 1.0, ctrl.reference)
+            names = ("max_abs_error_deg",) if key == "sine" else ("residual_tip_mm",
+                                                                   "hub_error_deg")
+            for name in names:
+                out.setdefault(f"{key}_{name}", []).append(m.get(name))
+    return out
+
+
 def rig_section(out, dur, lines, metrics, settings, runs, d):
     """Section 6. ``runs`` and ``d``: section 4's runs and design (the re-tuned composite's
     sine is reused, not run again); section 3's paper-design metrics are reused too."""
@@ -152,6 +178,8 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
             cond = ", with E(t)" if kind == "rest_to_rest" else ""
             runs.setdefault(kind, []).append((f"{label}, rig sensors{cond}", res, score))
 
+    payloads = _payload_runs(model, sensors, tasks, rules, dist)
+
     new = {k: rows[k]["new_design"] for k in rows}
     metrics["rig"] = {
         "sine": {**{k: new["sine"].get(k) for k in ("status", "max_abs_error_deg",
@@ -164,6 +192,7 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
                          **rows["rest_to_rest"]},
         "controller_model": {"nonlinearity": model.nonlinearity, "n_modes": model.n_modes,
                              "tip_mass_kg": model.params.tip_mass},
+        "payloads": payloads,
         "design_seconds": {kind: {key: design_info[kind][key].get("design_seconds")
                                   for key in design_info[kind]} for kind in design_info}}
     settings["rig"] = {
@@ -179,11 +208,11 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
         "settle_time": 1.0, "residual_window_from_s": tasks["rest_to_rest"].move_end + 0.5,
         "design": design_info}
 
-    _figures(out, curves)
-    _report(lines, rows, model, tasks)
+    _figures(out, curves, payloads)
+    _report(lines, rows, model, tasks, payloads)
 
 
-def _figures(out, curves):
+def _figures(out, curves, payloads):
     s = curves["sine"]
     plot_compare([(lab, r.t, np.degrees(r.error)) for lab, r in s], out / "rig_sine_error.png",
                  r"$|\theta_J - \theta^*|$ [deg]",
@@ -195,9 +224,17 @@ def _figures(out, curves):
     plot_compare([(lab, r.t, 1e3 * r.u_tip) for lab, r in m],
                  out / "rig_rest_to_rest_tip.png", r"$|u_{tip}|$ [mm]",
                  "Rest-to-rest on the rig: tip deflection (log scale)", logy=True)
+    mass = payloads["tip_mass_kg"]
+    plot_compare([("closed-loop plan (default)", mass,
+                   payloads["move_closed_loop_residual_tip_mm"]),
+                  ("open-loop plan", mass, payloads["move_open_loop_residual_tip_mm"]),
+                  ("target 0.02 mm", mass, [0.02] * len(mass))],
+                 out / "rig_payloads.png", "residual tip [mm]",
+                 "Rest-to-rest on the rig off the nominal payload: residual tip after 1.5 s "
+                 "(controller on 0.2 kg)", xlabel="plant tip mass [kg]", logy=True)
 
 
-def _report(lines, rows, model, tasks):
+def _report(lines, rows, model, tasks, payloads):
     lines += [
         "## 6. The paper's task on the rig", "",
         f"Full nonlinear plant (`{model.nonlinearity}`, n = {model.n_modes}), "
@@ -212,8 +249,11 @@ def _report(lines, rows, model, tasks):
         "1 microstrain rms, tip accelerometer 0.01 m/s^2 rms; seed 0). Their feedforward "
         f"and Kalman filter are designed on the controller's model, the nominal "
         f"`{model.nonlinearity}` n = {model.n_modes} arm with a "
-        f"{model.params.tip_mass:g} kg payload (here the plant's own model); the "
-        "rest-to-rest path is planned on the five Chebyshev payloads of 0.15-0.25 kg.", "",
+        f"{model.params.tip_mass:g} kg payload (here the plant's own model); the new "
+        "design's rest-to-rest path is chosen on simulations of its own closed loop, so "
+        "that the controlled arm ends the move at rest on five payloads of 0.15-0.25 kg "
+        "(`flexarm.sim.closed_loop_plan`); the composite's is planned open loop, for "
+        "exact hub tracking on those payloads.", "",
         "| controller | reads | sine: max abs e [deg] | tip vibration [mm] | peak tau [N m] "
         "| torque TV [N m/s] | move: residual tip [mm] | hub error [deg] | peak tau [N m] "
         "| torque TV [N m/s] |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -245,4 +285,19 @@ def _report(lines, rows, model, tasks):
         "including what does not hold).", "",
         "![sine error](rig_sine_error.png)",
         "![move error](rig_rest_to_rest_error.png)", "![move tip](rig_rest_to_rest_tip.png)",
-        ""]
+        "", "### Off the nominal payload", "",
+        "The new design keeps its 0.2 kg model; only the plant's payload changes (issue "
+        "12's targets there: sine max abs e <= 0.005 deg; move residual tip <= 0.02 mm and "
+        "hub error <= 0.002 deg). The sine's miss is a forced third harmonic across a "
+        "zero of the torque-to-hub channel, which no fixed feedback removes (`docs/rig.md`, "
+        "'Off-nominal payload').", "",
+        "| plant tip mass [kg] | sine: max abs e [deg] | move, closed-loop plan: residual "
+        "tip [mm] | hub error [deg] | move, open-loop plan: residual tip [mm] | hub error "
+        "[deg] |", "|---|---|---|---|---|---|"]
+    for i, mass in enumerate(payloads["tip_mass_kg"]):
+        lines.append(f"| {mass:g} | {_fmt(payloads['sine_max_abs_error_deg'][i])} | "
+                     f"{_fmt(payloads['move_closed_loop_residual_tip_mm'][i])} | "
+                     f"{_fmt(payloads['move_closed_loop_hub_error_deg'][i])} | "
+                     f"{_fmt(payloads['move_open_loop_residual_tip_mm'][i])} | "
+                     f"{_fmt(payloads['move_open_loop_hub_error_deg'][i])} |")
+    lines += ["", "![move off nominal](rig_payloads.png)", ""]
