@@ -72,9 +72,11 @@ def plot_modes(modes, path, n_show: int | None = None, title: str = "") -> None:
 
 
 def plot_compare(series, path, ylabel: str, title: str = "", xlabel: str = "t [s]",
-                 step: bool = False, logy: bool = False) -> None:
+                 step: bool = False, logy: bool = False, marker: str | None = None,
+                 decades: float = 7.0) -> None:
     """Several (label, t, y) curves on one axis; ``logy``: |y| on a log scale (curves
-    spanning decades, as hub errors of different designs)."""
+    spanning decades, as hub errors of different designs), down to ``decades`` below the
+    largest value; ``marker``: a matplotlib marker at each point (few points: a sweep)."""
     fig, ax = plt.subplots(figsize=(8, 3.4))
     top = 0.0
     for label, t, y in series:
@@ -86,11 +88,11 @@ def plot_compare(series, path, ylabel: str, title: str = "", xlabel: str = "t [s
         if step:
             ax.step(t, y, where="post", lw=0.8, label=label)
         else:
-            ax.plot(t, y, lw=0.9, label=label)
+            ax.plot(t, y, lw=0.9, label=label, marker=marker)
     if logy:
         ax.set_yscale("log")
         if top > 0:
-            ax.set_ylim(bottom=top * 1e-7)   # seven decades below the largest value
+            ax.set_ylim(bottom=top * 10.0 ** -decades)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if title:

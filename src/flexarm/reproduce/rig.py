@@ -228,10 +228,11 @@ def _figures(out, curves, payloads):
     plot_compare([("closed-loop plan (default)", mass,
                    payloads["move_closed_loop_residual_tip_mm"]),
                   ("open-loop plan", mass, payloads["move_open_loop_residual_tip_mm"]),
-                  ("target 0.02 mm", mass, [0.02] * len(mass))],
+                  ("target 0.02 mm", [mass[0], mass[-1]], [0.02, 0.02])],
                  out / "rig_payloads.png", "residual tip [mm]",
                  "Rest-to-rest on the rig off the nominal payload: residual tip after 1.5 s "
-                 "(controller on 0.2 kg)", xlabel="plant tip mass [kg]", logy=True)
+                 "(controller on 0.2 kg)", xlabel="plant tip mass [kg]", logy=True, marker="o",
+                 decades=3.0)
 
 
 def _report(lines, rows, model, tasks, payloads):
