@@ -64,7 +64,11 @@ def test_the_design_residual_is_the_open_loop_plans_worst_cut_twentyfold(planned
     assert info["plan"] == "closed_loop" and len(closed) == 5
     assert closed[[0, -1]].max() < open_[[0, -1]].min()
     assert closed.max() * 20 < open_.max() and closed.max() < 5e-6
-    assert 1 <= info["plan_closed_loop_iterations"] <= 6
+    # a step was taken, and the runs are whole evaluations of the five payloads: the
+    # open-loop start, the 20-column Jacobian, then at least the accepted step
+    assert info["plan_closed_loop_iterations"] >= 1
+    runs = info["plan_closed_loop_runs"]
+    assert runs % 5 == 0 and runs >= 5 * (1 + 20 + info["plan_closed_loop_iterations"])
 
 
 def test_design_rig_rebuilds_its_own_tables_from_its_own_coefficients(model):

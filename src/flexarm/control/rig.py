@@ -549,6 +549,9 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
         tab, pref = _tables(dmodel, path, task, rules, info["torque_margin_Nm"])
         x_ref, z_ref, tau0 = _reference_tables(dmodel, key_sensors, tab, rules, d["delay"])
         (tau, x, z), ref = _law_tables(feedback, dmodel, x_ref, z_ref, tau0, pref)
+        # the plan's own residual and iterations describe its path, not this one
+        info["open_loop_plan"] = {k: info.pop(k) for k in ("plan_iterations",
+                                                            "plan_residual_tip_m")}
         info.update(plan_coefficients=[float(v) for v in c],
                     feedforward_peak_torque_Nm=tab.info["peak_torque_Nm"],
                     feedforward_torque_tv_per_s=tab.info["torque_tv_per_s"])

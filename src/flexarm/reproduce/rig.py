@@ -95,23 +95,23 @@ _TASK_FIELDS = {"sine": ("kind", "duration", "amplitude", "frequency"),
 
 
 def _rig_runs(model, sensors, task, rules, dist, kind):
-    """The two rig designs on one task: {key: (result, metrics row, info)}."""
+    """The two rig designs on one task: {key: (result, metrics row, info, controller)}."""
     out = {}
     for key, feedback in (("rig_composite", "composite"), ("new_design", "lqg")):
         ctrl, info = rig_controller(model, sensors, task, rules, feedback)
         res = simulate(FlexiblePlant(model), ctrl, task.duration, dist)
         m = run_metrics(res, 1.0, ctrl.reference, with_tip_vibration=kind == "sine")
-        out[key] = (res, _row(m, kind, "rig sensors"), info)
+        out[key] = (res, _row(m, kind, "rig sensors"), info, ctrl)
     return out
 
 
-def _payload_runs(model, sensors, tasks, rules, dist):
-    """The new design, its model kept at the nominal payload, on plants of each of
-    :data:`PAYLOADS`: the sine's hub error, and the move's residual tip and hub error with
-    the closed-loop plan (the default) and the open-loop one.  {key: [value per payload]}."""
+def _payload_runs(model, sensors, tasks, rules, dist, new):
+    """The new design (``new``: its sine and move controllers), its model kept at the
+    nominal payload, on plants of each of :data:`PAYLOADS`: the sine's hub error, and the
+    move's residual tip and hub error with the closed-loop plan (the default) and the
+    open-loop one.  {key: [value per payload]}."""
     move = tasks["rest_to_rest"]
-    ctrls = {"sine": rig_controller(model, sensors, tasks["sine"], rules)[0],
-             "move_closed_loop": rig_controller(model, sensors, move, rules)[0],
+    ctrls = {"sine": new["sine"], "move_closed_loop": new["rest_to_rest"],
              "move_open_loop": rig_controller(model, sensors, move, rules,
                                               plan="open_loop")[0]}
     out: dict = {"tip_mass_kg": list(PAYLOADS)}
@@ -142,6 +142,7 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
     rows: dict = {"sine": {}, "rest_to_rest": {}}
     curves: dict = {"sine": [], "rest_to_rest": []}
     design_info: dict = {}
+    new_ctrls: dict = {}
 
     # the paper's design: section 3's sine run; the move run the same way (no limit)
     paper = metrics.get("flexible_paper_design", {})
@@ -166,7 +167,8 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
     # the two designs on the rig's sensors
     for kind, task in tasks.items():
         rr = _rig_runs(model, sensors, task, rules, dist, kind)
-        for key, (res, row, info) in rr.items():
+        new_ctrls[kind] = rr["new_design"][3]
+        for key, (res, row, info, _) in rr.items():
             rows[kind][key] = row
             design_info.setdefault(kind, {})[key] = _toml_safe(info)
             label = "composite, estimator + feedforward" if key == "rig_composite" \
@@ -178,7 +180,7 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
             cond = ", with E(t)" if kind == "rest_to_rest" else ""
             runs.setdefault(kind, []).append((f"{label}, rig sensors{cond}", res, score))
 
-    payloads = _payload_runs(model, sensors, tasks, rules, dist)
+    payloads = _payload_runs(model, sensors, tasks, rules, dist, new_ctrls)
 
     new = {k: rows[k]["new_design"] for k in rows}
     metrics["rig"] = {
@@ -205,7 +207,8 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
                         "entry": dist.entry},
         "tasks": {k: {f: getattr(t, f) for f in _TASK_FIELDS[k]} for k, t in tasks.items()},
         "rules": _toml_safe(dataclasses.asdict(rules)),
-        "settle_time": 1.0, "residual_window_from_s": tasks["rest_to_rest"].move_end + 0.5,
+        "settle_time": 1.0,
+        "residual_window_from_s": tasks["rest_to_rest"].move_end + rules.settle_time,
         "design": design_info}
 
     _figures(out, curves, payloads)

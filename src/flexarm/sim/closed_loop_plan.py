@@ -120,20 +120,18 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
                                   f"tip mass {pl.model.params.tip_mass:g} kg failed "
                                   f"({res.message})")
             out.append(res.u_tip[res.t >= t_from - 1e-12])
-        return out
-
-    def stack(parts):
-        return np.concatenate(parts)
+        return np.concatenate(out)      # every payload's window: the same samples
 
     c = np.array(info0["plan_coefficients"], float)
-    r = stack(tips(c))
+    r = tips(c)
     r_open = r
+
     def jacobian(c, r):
         J = np.empty((r.size, c.size))
         for j in range(c.size):
             e = np.zeros(c.size)
             e[j] = FD_STEP
-            J[:, j] = (stack(tips(c + e)) - r) / FD_STEP
+            J[:, j] = (tips(c + e) - r) / FD_STEP
         return J
 
     # Gauss-Newton with a ratio-tested line search: the Jacobian is ill-conditioned
@@ -147,13 +145,14 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
     iterations = 0                      # the steps taken
     for _ in range(max_iter + MAX_REFRESH):
         dc = -np.linalg.lstsq(J, r, rcond=None)[0]
+        Jdc = J @ dc
         cost = float(r @ r)
-        if cost - float(np.sum((r + J @ dc) ** 2)) < MIN_GAIN * cost:
+        if cost - float(np.sum((r + Jdc) ** 2)) < MIN_GAIN * cost:
             break                       # the linear model itself promises too little
         step = 1.0
         while step >= MIN_STEP:
-            r_new = stack(tips(c + step * dc))
-            predicted = cost - float(np.sum((r + step * (J @ dc)) ** 2))
+            r_new = tips(c + step * dc)
+            predicted = cost - float(np.sum((r + step * Jdc) ** 2))
             if cost - float(r_new @ r_new) >= 0.5 * predicted > 0:
                 break
             step *= 0.5
@@ -169,7 +168,6 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
         c, r = c + s_c, r_new
         if float(r @ r) > (1.0 - MIN_GAIN) * cost or iterations >= max_iter:
             break                       # a step that hardly helped, or the last one
-    # every payload's window has the same samples: one row each
     per = [float(v) for v in np.abs(r.reshape(len(payloads), -1)).max(axis=1)]
     open_per = [float(v) for v in np.abs(r_open.reshape(len(payloads), -1)).max(axis=1)]
     return c, {"plan": "closed_loop", "plan_settle_s": float(rules.settle_time),
