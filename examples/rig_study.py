@@ -1,6 +1,7 @@
 """The rig controller against every target of issue 12 (the numbers of docs/rig.md).
 
     python examples/rig_study.py [sine] [r2r] [hold] [linear] [compare] [variants] [undamped]
+                                  [servo]
                                   [--json FILE]
 
 Default plant "elastica", rig sensors at default resolution and noise (seed 0),
@@ -148,6 +149,40 @@ def linear(rules=None):
     return out
 
 
+def servo(omegas=(60.0, 80.0, 100.0), cases=SINE_CASES, duration=5.0):
+    """The sine with the stiff hub servo (flexarm.control.hub_loop) in place of the LQG,
+    on the LQG design's own feedforward tables: per omega_0, the sine cases and the
+    sampled loop's spectral radius (n = 2, 4, 8 at 0.15-0.25 kg, modal damping 0.001)
+    with its least-damped poles."""
+    from flexarm.control.hub_loop import hub_loop_blocks
+    from flexarm.control.lqg import RigController
+
+    task = RigTask.sine(duration=duration)
+    lqg, _ = design_rig(DESIGN, SENSORS, task)
+    out = {}
+    for w0 in omegas:
+        blocks = hub_loop_blocks(DESIGN, SENSORS, w0, lqg.sample_time)
+        ctrl = RigController(DESIGN, blocks, lqg.sample_time, SENSORS, lqg.feedforward,
+                             lqg.torque_limit, lqg.reference, name="hub_servo")
+        res = {}
+        for label, n, ch in cases:
+            res[label], _ = run(ctrl, plant(n, **ch), duration, tip_vibration=True)
+            print(f"servo w0 {w0:g} {label:10s}", fmt(res[label]), flush=True)
+        for n in (2, 4, 8):
+            for mass in (0.15, 0.2, 0.25):
+                pm = fa.ArmModel(P.replace(modal_damping=0.001, tip_mass=mass), n)
+                _, z, _ = analysis.measured_closed_loop(ctrl, pm)
+                s = np.log(z.astype(complex)) / ctrl.sample_time
+                worst = np.argsort(-s.real)[:4:2]
+                res[f"radius n{n} m{mass}"] = float(np.abs(z).max())
+                res[f"slowest n{n} m{mass}"] = [(float(s[i].real), float(abs(s[i].imag)))
+                                                for i in worst]
+                print(f"servo w0 {w0:g} n{n} m{mass} radius {np.abs(z).max():.6f} "
+                      f"slowest (decay /s, rad/s) {res[f'slowest n{n} m{mass}']}", flush=True)
+        out[f"w0 {w0:g}"] = res
+    return out
+
+
 def main(argv):
     which = [a for a in argv[1:] if not a.startswith("--")] or ["sine", "r2r", "hold",
                                                                "linear"]
@@ -171,6 +206,8 @@ def main(argv):
             results[f"r2r_k{k}"] = rest_to_rest(RigRules(payload_models=k),
                                                 cases=R2R_CASES[:3])
         results["r2r_open_loop_plan"] = rest_to_rest(plan="open_loop", cases=R2R_CASES[:5])
+    if "servo" in which:
+        results["servo"] = servo()
     if "undamped" in which:
         und = RigRules(link_noise="robust_undamped")
         results["sine_robust_undamped"] = sine(und)
