@@ -173,7 +173,8 @@ def servo(omegas=(60.0, 80.0, 100.0), cases=SINE_CASES, duration=5.0):
                 pm = fa.ArmModel(P.replace(modal_damping=0.001, tip_mass=mass), n)
                 _, z, _ = analysis.measured_closed_loop(ctrl, pm)
                 s = np.log(z.astype(complex)) / ctrl.sample_time
-                worst = np.argsort(-s.real)[:4:2]
+                s = s[s.imag >= 0]               # one pole of each conjugate pair
+                worst = np.argsort(-s.real)[:2]
                 res[f"radius n{n} m{mass}"] = float(np.abs(z).max())
                 res[f"slowest n{n} m{mass}"] = [(float(s[i].real), float(abs(s[i].imag)))
                                                 for i in worst]

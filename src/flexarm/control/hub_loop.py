@@ -20,9 +20,10 @@ rigid loop at :math:`s = -\omega_0`:
 
 Why this and not more of the LQG: the hub error a payload change leaves is the beam's
 reaction the feedforward did not plan for, a torque at the hub at the reference's
-harmonics.  The error is that torque over the loop's stiffness there, and the stiffness
-of this loop at 3 x 1 Hz grows as :math:`\omega_0^4`; it does not read the beam, so it
-does not pull an off-nominal beam toward the controller's model.  The two integrals
+harmonics.  The error is that torque over the loop's stiffness there.  At 3 x 1 Hz that
+stiffness is mostly the integrals' :math:`K_i/\omega + K_{ii}/\omega^2`, growing as
+:math:`\omega_0^3` to :math:`\omega_0^4`.  The loop does not read the beam, so it does
+not pull an off-nominal beam toward the controller's model.  The two integrals
 follow a disturbance that is a ramp in torque (the estimator of the LQG uses the same
 order, m = 2).  The rate comes from the motor encoder, 100 x finer on the output
 side than the joint encoder; differencing it is the only derivative in the loop.

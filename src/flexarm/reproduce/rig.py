@@ -292,9 +292,11 @@ def _report(lines, rows, model, tasks, payloads):
         "", "### Off the nominal payload", "",
         "The new design keeps its 0.2 kg model; only the plant's payload changes (issue "
         "12's targets there: sine max abs e <= 0.005 deg; move residual tip <= 0.02 mm and "
-        "hub error <= 0.002 deg). The sine's miss is a forced third harmonic across a "
-        "zero of the torque-to-hub channel, which no fixed feedback removes (`docs/rig.md`, "
-        "'Off-nominal payload').", "",
+        "hub error <= 0.002 deg). The sine's miss is a forced third harmonic near a "
+        "zero of the torque-to-hub channel. The LQG does not remove it because it feeds "
+        "back the beam's estimated states. A stiff hub servo that reads only the encoders "
+        "removes most of it, but leaves the beam's clamped modes undamped (`docs/rig.md`, "
+        "'Off-nominal payload', 'A stiff hub servo').", "",
         "| plant tip mass [kg] | sine: max abs e [deg] | move, closed-loop plan: residual "
         "tip [mm] | hub error [deg] | move, open-loop plan: residual tip [mm] | hub error "
         "[deg] |", "|---|---|---|---|---|---|"]
