@@ -1,7 +1,7 @@
 """The rig controller against every target of issue 12 (the numbers of docs/rig.md).
 
     python examples/rig_study.py [sine] [r2r] [hold] [linear] [compare] [variants] [undamped]
-                                  [servo]
+                                  [servo] [plug_in]
                                   [--json FILE]
 
 Default plant "elastica", rig sensors at default resolution and noise (seed 0),
@@ -27,6 +27,7 @@ from flexarm.sim.metrics import run_metrics
 
 P = fa.TABLE_I
 DESIGN = fa.ArmModel(P, 2)
+DESIGN_TS = 1e-3
 E = fa.Disturbance(20.0, 1.0, entry="acceleration")
 SENSORS = SensorSet.rig()
 K = P.gear_stiffness
@@ -149,38 +150,108 @@ def linear(rules=None):
     return out
 
 
+def _on_tables(blocks, lqg, name):
+    """A controller of ``blocks`` on the LQG design's own feedforward tables."""
+    from flexarm.control.lqg import RigController
+
+    return RigController(DESIGN, blocks, lqg.sample_time, SENSORS, lqg.feedforward,
+                         lqg.torque_limit, lqg.reference, name=name)
+
+
+def _slowest(blocks, pm, k=2):
+    """(radius, the k slowest poles as (decay 1/s, rad/s)) of the sampled loop on pm."""
+    _, z, _ = analysis.block_closed_loop(blocks, DESIGN_TS, SENSORS, pm)
+    s = np.log(z.astype(complex)) / DESIGN_TS
+    s = s[s.imag >= 0]                   # one pole of each conjugate pair
+    worst = np.argsort(-s.real)[:k]
+    return float(np.abs(z).max()), [(float(-s[i].real), float(s[i].imag)) for i in worst]
+
+
+def _loop_table(blocks, label, out, ns=(2, 4, 8), masses=(0.15, 0.2, 0.25)):
+    for n in ns:
+        for mass in masses:
+            pm = fa.ArmModel(P.replace(modal_damping=0.001, tip_mass=mass), n)
+            radius, slow = _slowest(blocks, pm)
+            out[f"radius n{n} m{mass}"], out[f"slowest n{n} m{mass}"] = radius, slow
+            print(f"{label} n{n} m{mass} radius {radius:.7f} slowest (decay /s, rad/s) "
+                  f"{[(round(a, 4), round(b, 1)) for a, b in slow]}", flush=True)
+
+
+def _windows(res, width=1.0):
+    """Max |e| in deg per window of ``width`` s from t = 1 s."""
+    e = np.degrees(np.abs(res.error))
+    edges = np.arange(1.0, res.t[-1] - 1e-9, width)
+    return [float(e[(res.t >= a) & (res.t < a + width)].max()) for a in edges]
+
+
 def servo(omegas=(60.0, 80.0, 100.0), cases=SINE_CASES, duration=5.0):
     """The sine with the stiff hub servo (flexarm.control.hub_loop) in place of the LQG,
     on the LQG design's own feedforward tables: per omega_0, the sine cases and the
     sampled loop's spectral radius (n = 2, 4, 8 at 0.15-0.25 kg, modal damping 0.001)
     with its least-damped poles."""
     from flexarm.control.hub_loop import hub_loop_blocks
-    from flexarm.control.lqg import RigController
 
-    task = RigTask.sine(duration=duration)
-    lqg, _ = design_rig(DESIGN, SENSORS, task)
+    lqg, _ = design_rig(DESIGN, SENSORS, RigTask.sine(duration=duration))
     out = {}
     for w0 in omegas:
         blocks = hub_loop_blocks(DESIGN, SENSORS, w0, lqg.sample_time)
-        ctrl = RigController(DESIGN, blocks, lqg.sample_time, SENSORS, lqg.feedforward,
-                             lqg.torque_limit, lqg.reference, name="hub_servo")
+        ctrl = _on_tables(blocks, lqg, "hub_servo")
         res = {}
         for label, n, ch in cases:
             res[label], _ = run(ctrl, plant(n, **ch), duration, tip_vibration=True)
             print(f"servo w0 {w0:g} {label:10s}", fmt(res[label]), flush=True)
-        for n in (2, 4, 8):
-            for mass in (0.15, 0.2, 0.25):
-                pm = fa.ArmModel(P.replace(modal_damping=0.001, tip_mass=mass), n)
-                _, z, _ = analysis.measured_closed_loop(ctrl, pm)
-                s = np.log(z.astype(complex)) / ctrl.sample_time
-                s = s[s.imag >= 0]               # one pole of each conjugate pair
-                worst = np.argsort(-s.real)[:2]
-                res[f"radius n{n} m{mass}"] = float(np.abs(z).max())
-                res[f"slowest n{n} m{mass}"] = [(float(s[i].real), float(abs(s[i].imag)))
-                                                for i in worst]
-                print(f"servo w0 {w0:g} n{n} m{mass} radius {np.abs(z).max():.6f} "
-                      f"slowest (decay /s, rad/s) {res[f'slowest n{n} m{mass}']}", flush=True)
+        _loop_table(blocks, f"servo w0 {w0:g}", res)
         out[f"w0 {w0:g}"] = res
+    return out
+
+
+def plug_in(omega_0=80.0, harmonics=(1, 2, 3), decay=5.0, cases=SINE_CASES,
+            iff_gains=(0.0, 300.0, 1000.0, 2000.0, 4000.0), long=20.0):
+    """The servo with a plug-in internal model (flexarm.control.reference_shift) at the
+    sine's harmonics: the sine cases over 5 s, the 0.25 kg plant over ``long`` s per 1 s
+    window at modal damping 0, 0.001, 0.005, the sampled loop; then integral force
+    feedback from the root strain, alone (the first beam modes' decay) and with the
+    internal model (the loop)."""
+    from flexarm.control.hub_loop import hub_loop_blocks
+    from flexarm.control.reference_shift import integral_force_feedback, plug_in_resonators
+
+    out = {}
+    w_ref = 2 * np.pi * RigTask.sine().frequency
+    omegas = [k * w_ref for k in harmonics]
+    servo_blocks = hub_loop_blocks(DESIGN, SENSORS, omega_0, DESIGN_TS)
+    blocks = plug_in_resonators(servo_blocks, SENSORS, DESIGN, DESIGN_TS, omegas, decay)
+    label = f"plug-in w0 {omega_0:g} k {list(harmonics)} decay {decay:g}"
+    lqg, _ = design_rig(DESIGN, SENSORS, RigTask.sine(duration=5.0))
+    ctrl = _on_tables(blocks, lqg, "hub_servo_internal_model")
+    for name, n, ch in cases:
+        out[name], res = run(ctrl, plant(n, **ch), 5.0, tip_vibration=True)
+        out[name]["windows_deg"] = _windows(res)
+        print(f"{label} {name:10s}", fmt(out[name]), flush=True)
+    lqg_long, _ = design_rig(DESIGN, SENSORS, RigTask.sine(duration=long))
+    ctrl_long = _on_tables(blocks, lqg_long, "hub_servo_internal_model")
+    for zeta in (0.0, 0.001, 0.005):
+        _, res = run(ctrl_long, plant(2, tip_mass=0.25, modal_damping=zeta), long)
+        out[f"long m0.25 zeta{zeta}"] = w = _windows(res)
+        print(f"{label} {long:g} s, 0.25 kg, zeta {zeta}: max |e| per s "
+              f"{[round(x, 4) for x in w]}", flush=True)
+    _loop_table(blocks, label, out)
+    for g in iff_gains:
+        iff = integral_force_feedback(servo_blocks, SENSORS, DESIGN_TS, g, 1.0)
+        for mass in (0.2, 0.25):
+            pm = fa.ArmModel(P.replace(tip_mass=mass), 2)
+            _, z, _ = analysis.block_closed_loop(iff, DESIGN_TS, SENSORS, pm)
+            s = np.log(z.astype(complex)) / DESIGN_TS
+            s = s[(s.imag > 0.5 * w_ref) & (s.imag < 100.0)]
+            first = s[np.argmin(np.abs(s.imag - 20.0))]
+            out[f"iff g{g:g} m{mass} first beam mode"] = (float(-first.real),
+                                                          float(first.imag))
+            print(f"iff g {g:g} m{mass}: first beam mode decay {-first.real:.3f} /s at "
+                  f"{first.imag:.1f} rad/s, damping ratio {-first.real / abs(first):.3f} "
+                  "(undamped plant)", flush=True)
+        if g:
+            both = plug_in_resonators(iff, SENSORS, DESIGN, DESIGN_TS, omegas, decay)
+            _loop_table(both, f"iff g {g:g} + plug-in", out.setdefault(f"iff g{g:g}", {}),
+                        ns=(2,))
     return out
 
 
@@ -209,6 +280,8 @@ def main(argv):
         results["r2r_open_loop_plan"] = rest_to_rest(plan="open_loop", cases=R2R_CASES[:5])
     if "servo" in which:
         results["servo"] = servo()
+    if "plug_in" in which:
+        results["plug_in"] = plug_in()
     if "undamped" in which:
         und = RigRules(link_noise="robust_undamped")
         results["sine_robust_undamped"] = sine(und)

@@ -1,0 +1,134 @@
+"""Paths that shift the hub servo's joint reference (flexarm.control.reference_shift):
+the shift is the servo on a moved reference, the plug-in internal model's rule and the
+internal model principle, integral force feedback damping the beam, and the errors (the
+study of docs/rig.md, "A plug-in internal model and integral force feedback")."""
+
+import numpy as np
+import pytest
+
+import flexarm as fa
+from flexarm.arm import SensorSet, SensorSpec
+from flexarm.control import analysis
+from flexarm.control.hub_loop import hub_loop_blocks
+from flexarm.control.reference_shift import (
+    integral_force_feedback,
+    plug_in_resonators,
+    shift_reference,
+    shift_response,
+)
+from flexarm.errors import ConfigError
+
+P = fa.TABLE_I
+MODEL = fa.ArmModel(P, 2)
+RIG = SensorSet.rig()
+TS = 1e-3
+SERVO = hub_loop_blocks(MODEL, RIG, 80.0, TS)
+HARMONICS = [2 * np.pi * k for k in (1, 2, 3)]
+
+
+def test_shift_is_the_servo_on_a_moved_reference():
+    """The shifted block, sample by sample, against the servo block fed e - rho on its
+    joint channel with rho from the shift's own recursion (random F, B_r, G, inputs)."""
+    rng = np.random.default_rng(5)
+    A, B, Bw, C, D = SERVO
+    F = 0.5 * rng.normal(size=(2, 2))
+    B_r = rng.normal(size=(2, 4))
+    G = rng.normal(size=2)
+    A2, B2, Bw2, C2, D2 = shift_reference(SERVO, RIG, F, B_r, G)
+    x2, xs, r = np.zeros(A2.shape[0]), np.zeros(A.shape[0]), np.zeros(2)
+    for _ in range(100):
+        z = rng.normal(size=4) * np.array([1e-2, 1e-4, 1e-5, 1e-2])
+        zs = z.copy()
+        zs[1] -= G @ r
+        v2 = float(C2[0] @ x2 + D2[0] @ z)
+        vs = float(C[0] @ xs + D[0] @ zs)
+        assert v2 == pytest.approx(vs, rel=1e-9, abs=1e-12)
+        x2 = A2 @ x2 + B2 @ z + Bw2 * v2
+        xs = A @ xs + B @ zs + Bw * vs
+        r = F @ r + B_r @ z
+        np.testing.assert_allclose(x2, np.concatenate([xs, r]), rtol=1e-9, atol=1e-14)
+
+
+def test_servo_follows_a_shift_at_the_sine_harmonics():
+    """On the nominal model the 80 rad/s servo carries a reference shift to the hub within
+    10 % in gain and 5 deg in phase at 1-3 x 1 Hz (its rigid loop gives 1.00-1.04)."""
+    T = shift_response(SERVO, RIG, MODEL, TS, HARMONICS)
+    np.testing.assert_allclose(np.abs(T), 1.0, atol=0.1)
+    assert np.all(np.abs(np.degrees(np.angle(T))) < 5.0)
+
+
+def test_resonators_decay_at_the_stated_rate():
+    """With a decay small against the harmonics' spacing (1 /s against 6.3 rad/s) the
+    averaged rule holds: the loop has a pole within 15 % of -decay + j omega_k for each
+    (frequency within 3 %).  The third harmonic sits next to the first clamped beam mode
+    (19.8 rad/s), where T varies fastest: 0.89 /s there."""
+    blocks = plug_in_resonators(SERVO, RIG, MODEL, TS, HARMONICS, 1.0)
+    _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, MODEL)
+    s = np.log(z.astype(complex)) / TS
+    for w in HARMONICS:
+        p = s[np.argmin(np.abs(s - (-1.0 + 1j * w)))]
+        assert -p.real == pytest.approx(1.0, rel=0.15)
+        assert p.imag == pytest.approx(w, rel=0.03)
+    # and the loop is stable on a beam with modal damping 0.001 (on TABLE I's undamped
+    # beam the servo alone is not: its clamped modes grow slowly)
+    pm = fa.ArmModel(P.replace(modal_damping=0.001), 2)
+    _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, pm)
+    assert np.abs(z).max() < 1.0
+
+
+def test_internal_model_rejects_a_torque_at_its_frequencies():
+    """The internal model principle: with resonators at omega_k, a torque disturbance at
+    omega_k leaves no hub motion in the sampled loop's steady state (1e-19 rad per N m,
+    rounding), where the servo alone leaves 4e-4 to 3e-3; off them (5 Hz) it stays."""
+    Pp, Pg, Cp = analysis.sampled_plant(MODEL, TS, RIG)
+    omegas = HARMONICS + [2 * np.pi * 5]
+
+    def gain(blocks):
+        Acl, _, n = analysis.block_closed_loop(blocks, TS, RIG, MODEL, (Pp, Pg, Cp))
+        b = np.zeros(Acl.shape[0])
+        b[:n] = Pg[:, 0]
+        eye = np.eye(Acl.shape[0])
+        return np.array([abs(Cp[1] @ np.linalg.solve(np.exp(1j * w * TS) * eye - Acl,
+                                                     b)[:n]) for w in omegas])
+
+    alone = gain(SERVO)
+    with_im = gain(plug_in_resonators(SERVO, RIG, MODEL, TS, HARMONICS, 5.0))
+    assert np.all(alone[:3] > 1e-4)
+    assert np.all(with_im[:3] < 1e-12)
+    assert 0.2 < with_im[3] / alone[3] < 5.0
+
+
+def test_integral_force_feedback_damps_the_first_beam_mode():
+    """On TABLE I's undamped n = 2 beam the first beam mode of the servo's loop has
+    damping ratio 6e-4 *negative*; root-strain IFF at 300 and 1000 rad/s per strain gives
+    0.07 and 0.24, monotone, and at 300 the loop with modal damping 0.001 is stable on
+    n = 2 and n = 8 plants (at 1000 the n = 8 plant's is not: 1.0005)."""
+    zetas = []
+    for g in (0.0, 300.0, 1000.0):
+        blocks = integral_force_feedback(SERVO, RIG, TS, g, 1.0)
+        _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, MODEL)
+        s = np.log(z.astype(complex)) / TS
+        first = s[np.argmin(np.abs(s - 19.8j))]
+        zetas.append(-first.real / abs(first))
+    assert zetas[0] < 0.0 < 0.05 < zetas[1] < zetas[2]
+    blocks = integral_force_feedback(SERVO, RIG, TS, 300.0, 1.0)
+    for n in (2, 8):
+        pm = fa.ArmModel(P.replace(modal_damping=0.001), n)
+        _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, pm)
+        assert np.abs(z).max() < 1.0
+
+
+def test_errors_name_the_setting():
+    with pytest.raises(ConfigError, match="decay"):
+        plug_in_resonators(SERVO, RIG, MODEL, TS, HARMONICS, 0.0)
+    with pytest.raises(ConfigError, match="Nyquist"):
+        plug_in_resonators(SERVO, RIG, MODEL, TS, [4000.0], 1.0)
+    encoders = SensorSet((SensorSpec("motor_encoder", counts_per_rev=2**17),
+                          SensorSpec("joint_encoder", counts_per_rev=2**20)))
+    servo = hub_loop_blocks(MODEL, encoders, 80.0, TS)
+    with pytest.raises(ConfigError, match="strain_gauge"):
+        integral_force_feedback(servo, encoders, TS, 300.0, 1.0)
+    with pytest.raises(ConfigError, match="leak"):
+        integral_force_feedback(SERVO, RIG, TS, 300.0, -1.0)
+    with pytest.raises(ValueError, match="do not fit"):
+        shift_reference(SERVO, RIG, np.eye(2), np.zeros((2, 3)), np.zeros(2))
