@@ -26,22 +26,24 @@ SERVO = hub_loop_blocks(MODEL, RIG, 80.0, TS)
 HARMONICS = [2 * np.pi * k for k in (1, 2, 3)]
 
 
-def test_shift_is_the_servo_on_a_moved_reference():
+@pytest.mark.parametrize("direct", [True, False])
+def test_shift_is_the_servo_on_a_moved_reference(direct):
     """The shifted block, sample by sample, against the servo block fed e - rho on its
-    joint channel with rho from the shift's own recursion (random F, B_r, G, inputs)."""
+    joint channel with rho from the shift's own recursion (random F, B_r, G, inputs);
+    ``direct=False``: only the servo's state reads e - rho, its output term reads e."""
     rng = np.random.default_rng(5)
     A, B, Bw, C, D = SERVO
     F = 0.5 * rng.normal(size=(2, 2))
     B_r = rng.normal(size=(2, 4))
     G = rng.normal(size=2)
-    A2, B2, Bw2, C2, D2 = shift_reference(SERVO, RIG, F, B_r, G)
+    A2, B2, Bw2, C2, D2 = shift_reference(SERVO, RIG, F, B_r, G, direct=direct)
     x2, xs, r = np.zeros(A2.shape[0]), np.zeros(A.shape[0]), np.zeros(2)
     for _ in range(100):
         z = rng.normal(size=4) * np.array([1e-2, 1e-4, 1e-5, 1e-2])
         zs = z.copy()
         zs[1] -= G @ r
         v2 = float(C2[0] @ x2 + D2[0] @ z)
-        vs = float(C[0] @ xs + D[0] @ zs)
+        vs = float(C[0] @ xs + D[0] @ (zs if direct else z))
         assert v2 == pytest.approx(vs, rel=1e-9, abs=1e-12)
         x2 = A2 @ x2 + B2 @ z + Bw2 * v2
         xs = A @ xs + B @ zs + Bw * vs

@@ -73,7 +73,8 @@ def test_rig_off_nominal_table_holds_the_move_targets_and_says_the_sines_miss(qu
     """The off-nominal table: the move with the closed-loop plan meets 0.02 mm and 0.002
     deg at every plant payload (measured <= 0.009 mm, 0.0004 deg), where the open-loop
     plan misses at 0.15 kg (0.34 mm); the sine's hub error off nominal is reported as it
-    is (0.23 / 0.34 deg at 0.15 / 0.25 kg in a 5 s run), far above nominal."""
+    is (0.23 / 0.34 deg at 0.15 / 0.25 kg in a 5 s run), far above nominal, beside the
+    servo feedback's."""
     out, m = quick_reproduce
     p = m["rig"]["payloads"]
     assert p["tip_mass_kg"] == [0.15, 0.175, 0.2, 0.225, 0.25]
@@ -82,6 +83,11 @@ def test_rig_off_nominal_table_holds_the_move_targets_and_says_the_sines_miss(qu
     assert p["move_open_loop_residual_tip_mm"][0] > 0.02
     sine = p["sine_max_abs_error_deg"]
     assert sine[2] <= 0.002 and min(sine[0], sine[-1]) > 0.005
+    # the servo feedback's column: nominal within target, the ends 30 x below the LQG's
+    # (measured 0.0032 / 0.0072 deg against 0.23 / 0.34 over 5 s)
+    servo = p["sine_servo_max_abs_error_deg"]
+    assert servo[2] <= 0.002
+    assert servo[0] < sine[0] / 30 and servo[-1] < sine[-1] / 30
     section = (out / "report.md").read_text().split("### Off the nominal payload")[1]
     assert "| 0.15 |" in section and "](rig_payloads.png)" in section
     assert (out / "rig_payloads.png").stat().st_size > 1000

@@ -161,6 +161,8 @@ RIG_KEYS = {
     "reference_state": (_STR, "plan", REFERENCE_STATES, None),
     "settle_time": (_NUM, 0.5, 0.01, 10.0),
     "plan": (_STR, "closed_loop", PLANS, None),
+    "gear_min": (_NUM, 0.7, 0.0, 1.0),
+    "gear_max": (_NUM, 1.5, 1.0, 1e3),
 }
 #: the keys every rig run's metrics.json carries (None where the task has none)
 RIG_METRICS = ("max_abs_error_deg", "tip_vibration_mm", "residual_tip_mm", "hub_error_deg",
@@ -539,7 +541,8 @@ def _rig(c, ref, duration, cmodel, sensor):
                      internal_model=r["internal_model"], anti_windup=r["anti_windup"],
                      r=r["r"] or None, payload_range=(r["payload_min"], r["payload_max"]),
                      payload_models=r["payload_models"], t_join=r["t_join"] or None,
-                     reference_state=r["reference_state"], settle_time=r["settle_time"])
+                     reference_state=r["reference_state"], settle_time=r["settle_time"],
+                     gear_range=(r["gear_min"], r["gear_max"]))
     controller, _ = rig_controller(cmodel, sensor, task, rules, c["feedback"], r["plan"])
     return controller
 

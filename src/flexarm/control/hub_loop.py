@@ -27,10 +27,12 @@ not pull an off-nominal beam toward the controller's model.  The two integrals
 follow a disturbance that is a ramp in torque (the estimator of the LQG uses the same
 order, m = 2).  The rate comes from the motor encoder, 100 x finer on the output
 side than the joint encoder; differencing it is the only derivative in the loop.
-:math:`\omega_0` is the caller's: there is no rule for it yet.  A stiff hub makes the
+:math:`\omega_0` is the caller's here; with a plug-in internal model
+(:mod:`flexarm.control.reference_shift`) the rig's servo feedback chooses it by a rule
+(:func:`flexarm.control.rig.design_rig`, ``feedback="servo"``).  A stiff hub makes the
 beam's modes its clamped modes, which this loop does not damp; on the many-mode plant the
-second one goes unstable above about 80 rad/s (``docs/rig.md``, "A stiff hub servo",
-where this is a study, not a rig feedback option).
+second one goes unstable above about 80 rad/s (``docs/rig.md``, "A stiff hub servo" and
+"The servo feedback").
 
 The block is an ordinary :class:`~flexarm.control.lti.LinearController` (compiled, and
 ``step()`` from Python).  Back-calculation anti-windup bleeds the first integral by the

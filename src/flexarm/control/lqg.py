@@ -341,6 +341,9 @@ class RigController(LinearController):
     def state_estimate(self, k: int) -> np.ndarray:
         """x_ref[k] + the block's predicted deviation: after the step of sample k - 1
         (or a run of k samples), the estimate of the state at t_k."""
+        if self.kf is None:
+            raise ValueError(f"controller {self.name!r} has no state estimator: its block "
+                             "state is not an estimate")
         nx = self.model.layout.size
         xr = self.x_reference[min(k, self.x_reference.shape[0] - 1)]
         return xr + self._xc[:nx]

@@ -36,8 +36,10 @@ strain does not walk the hub away), makes the hub yield to the beam: with a coll
 sensor this takes energy out of every beam mode the servo's bandwidth reaches.  It is the
 only way a hub actuator damps the beam's clamped modes, and the hub's motion is the price.
 
-Neither is a rig feedback option: ``docs/rig.md``, "A plug-in internal model and integral
-force feedback on the servo", gives what they do on the full plant and why they are not.
+The rig's servo feedback (:func:`flexarm.control.rig.design_rig`, ``feedback="servo"``)
+is the hub servo with the plug-in internal model, by rule.  Integral force feedback is a
+study piece: with the internal model the loop is unstable (``docs/rig.md``, "A plug-in
+internal model and integral force feedback, a study").
 """
 
 from __future__ import annotations
@@ -61,11 +63,13 @@ def _channel(sensors, kind: str, what: str) -> int:
     return kinds.index(kind)
 
 
-def shift_reference(blocks, sensors, F, B_r, G):
+def shift_reference(blocks, sensors, F, B_r, G, direct: bool = True):
     """The block with its joint reference shifted by rho = G r, r+ = F r + B_r (z - z_ref).
 
     State (servo, r).  The servo's joint input becomes e - rho: its state update by
-    -B[:, j] rho, its output by -D[0, j] rho."""
+    -B[:, j] rho and, if ``direct``, its output by -D[0, j] rho.  ``direct = False``
+    shifts only what the servo's state reads (the hub servo's integrals), not its
+    proportional term: the shift then has no 1/s tail at high frequency in the torque."""
     A, B, Bw, C, D = blocks
     j = _channel(sensors, "joint_encoder", "a reference shift")
     F, B_r, G = np.atleast_2d(F), np.atleast_2d(B_r), np.atleast_1d(G)
@@ -79,13 +83,16 @@ def shift_reference(blocks, sensors, F, B_r, G):
     A2[nc:, nc:] = F
     C2 = np.zeros((C.shape[0], nc + nr))
     C2[:, :nc] = C
-    C2[:, nc:] = -np.outer(D[:, j], G)
+    if direct:
+        C2[:, nc:] = -np.outer(D[:, j], G)
     return (A2, np.vstack([B, B_r]), np.concatenate([Bw, np.zeros(nr)]), C2, D.copy())
 
 
-def shift_response(blocks, sensors, model, sample_time: float, omegas) -> np.ndarray:
+def shift_response(blocks, sensors, model, sample_time: float, omegas,
+                   direct: bool = True) -> np.ndarray:
     """T(j omega): a shift of the joint reference to the joint encoder's reading, on the
-    sampled loop of ``blocks`` around ``model`` linearised at rest (complex, per omega).
+    sampled loop of ``blocks`` around ``model`` linearised at rest (complex, per omega);
+    ``direct`` as in :func:`shift_reference`.
 
     1 means the hub follows the shift exactly."""
     A, B, Bw, C, D = blocks
@@ -97,9 +104,10 @@ def shift_response(blocks, sensors, model, sample_time: float, omegas) -> np.nda
     _, Pg, Cp = plant
     nc = A.shape[0]
     # a shift +rho of the reference is -rho on the block's joint input
+    dj = D[0, j] if direct else 0.0
     b = np.zeros(Acl.shape[0])
-    b[:n] = -Pg[:, 0] * D[0, j]
-    b[n:n + nc] = -B[:, j] - Bw * D[0, j]
+    b[:n] = -Pg[:, 0] * dj
+    b[n:n + nc] = -B[:, j] - Bw * dj
     eye = np.eye(Acl.shape[0])
     out = np.empty(len(omegas), complex)
     for i, w in enumerate(omegas):
@@ -109,10 +117,11 @@ def shift_response(blocks, sensors, model, sample_time: float, omegas) -> np.nda
 
 
 def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
-                       decay: float):
+                       decay: float, direct: bool = True):
     """``blocks`` with a resonator per frequency in ``omegas`` (rad/s) shifting the joint
     reference, each harmonic of the hub error decaying at ``decay`` (1/s) on ``model``
-    (module docstring).  Resonator state (cos, sin) per frequency, after the servo's."""
+    (module docstring); ``direct`` as in :func:`shift_reference`.  Resonator state
+    (cos, sin) per frequency, after the servo's."""
     j = _channel(sensors, "joint_encoder", "the plug-in internal model")
     omegas = [float(w) for w in omegas]
     nyquist = np.pi / sample_time
@@ -122,7 +131,7 @@ def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
                               f"< {nyquist:.4g} rad/s (the Nyquist frequency)")
     if not (np.isfinite(decay) and decay > 0):
         raise ConfigError(f"internal model decay = {decay!r}; allowed: a rate > 0 1/s")
-    T = shift_response(blocks, sensors, model, sample_time, omegas)
+    T = shift_response(blocks, sensors, model, sample_time, omegas, direct)
     if np.any(np.abs(T) < 1e-6):
         raise ConfigError("the servo does not move the hub at an internal model "
                           "frequency (|T| < 1e-6): leave that frequency out")
@@ -135,7 +144,7 @@ def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
     G[1::2] = -g * np.cos(np.angle(T))
     B_r = np.zeros((F.shape[0], blocks[1].shape[1]))
     B_r[:, j] = b
-    return shift_reference(blocks, sensors, F, B_r, G)
+    return shift_reference(blocks, sensors, F, B_r, G, direct)
 
 
 def integral_force_feedback(blocks, sensors, sample_time: float, gain: float,

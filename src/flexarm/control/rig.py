@@ -54,6 +54,14 @@ states from the planned ones (the exact reference replaces the quasi-steady valu
 the paper's eqs. 15-16).  The estimated disturbance is not cancelled: rejecting E is
 the sliding-mode law's job.
 
+The servo (``feedback = "servo"``, the sine): a hub servo on the two encoders
+(:mod:`flexarm.control.hub_loop`) on the same feedforward tables, its joint reference
+shifted by a plug-in internal model at the reference's harmonics up to the first clamped
+beam frequency (:mod:`flexarm.control.reference_shift`), each harmonic of the hub error
+decaying at 5 / t_join, its bandwidth the max-min of the loop's least decay over the
+payload and gear-stiffness ends (:func:`_servo_design`).  It does not read the beam and
+does not damp it.
+
 Designs are cached in-process per (model, sensors, task, rules, feedback): a sweep keeps
 the controller's nominal model at every point and designs once per worker.
 """
@@ -66,6 +74,7 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.linalg
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
@@ -74,8 +83,10 @@ from . import analysis
 from . import feedforward as ff
 from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
+from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, min_damping, realization
 from .lti import Feedforward
+from .reference_shift import plug_in_resonators
 from .references import PlannedReference, Sine
 
 __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
@@ -84,7 +95,7 @@ __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES
 FILTER_RULES = ("all", "flexible", "none")
 LINK_NOISE_RULES = ("robust", "robust_undamped", "separation", "none")
 REFERENCE_STATES = ("plan", "simulated")
-FEEDBACKS = ("lqg", "composite")
+FEEDBACKS = ("lqg", "composite", "servo")
 
 
 @dataclass(frozen=True)
@@ -134,7 +145,9 @@ class RigRules:
     ``reference_state``: "plan" (the planned path's states) or "simulated" (the nominal
     model's own response to the held table, the held torque's effect included);
     ``settle_time``: after a move, the time by which its ring must have died out (the
-    residual metric's window starts there; the closed-loop plan's too).
+    residual metric's window starts there; the closed-loop plan's too); ``gear_range``:
+    the factors on the gear stiffness the servo's bandwidth rule keeps stable
+    (``feedback = "servo"`` only).
     """
 
     sample_time: float = 1e-3
@@ -156,6 +169,7 @@ class RigRules:
     t_join: float | None = None
     reference_state: str = "plan"
     settle_time: float = 0.5
+    gear_range: tuple = (0.7, 1.5)
 
     def __post_init__(self):
         if self.link_noise not in LINK_NOISE_RULES:
@@ -178,6 +192,11 @@ class RigRules:
         if not (math.isfinite(self.settle_time) and 0.01 <= self.settle_time <= 10):
             raise ConfigError(f"controller.rig.settle_time = {self.settle_time} is out of "
                               "range: allowed 0.01 to 10 (s)")
+        g_lo, g_hi = self.gear_range
+        if not (0 < g_lo <= 1 <= g_hi and math.isfinite(g_hi)):
+            raise ConfigError(f"controller.rig.gear_range = {self.gear_range} is out of "
+                              "range: need 0 < low <= 1 <= high (factors on the model's gear "
+                              "stiffness)")
         if not 1 <= self.payload_models <= 8:
             raise ConfigError(f"controller.rig.payload_models = {self.payload_models} is out "
                               "of range: 1 to 8")
@@ -385,6 +404,107 @@ def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts, damping_floor=None,
     return margin
 
 
+def clamped_frequencies(model) -> np.ndarray:
+    """The beam's natural frequencies with the hub held (rad/s, ascending): the zeros of
+    the torque-to-joint-encoder channel, and the modes a stiff hub servo leaves the beam."""
+    M = model.mass_matrix(model.rest_state())
+    K = model.stiffness_matrix()
+    w2 = scipy.linalg.eigh(K[2:, 2:], M[2:, 2:], eigvals_only=True)
+    return np.sqrt(np.abs(np.sort(w2)))
+
+
+def _least_decay(blocks, plants, Ts, sensors):
+    """The least decay rate (1/s) of the oscillatory poles of the sampled loop of
+    ``blocks`` on each of ``plants`` (real poles are the servo's own and decay fast)."""
+    worst = np.inf
+    for pm in plants:
+        _, z, _ = analysis.block_closed_loop(blocks, Ts, sensors, pm)
+        s = np.log(z.astype(complex)) / Ts
+        s = s[s.imag > 1e-6]
+        worst = min(worst, float(-s.real.max()))
+    return worst
+
+
+def _servo_design(model, sensors, task: RigTask, rules: RigRules):
+    """The hub servo with a plug-in internal model (``feedback = "servo"``), by the rules:
+
+    * internal model (sine, ``internal_model``): resonators at the reference's harmonics
+      up to the first clamped frequency of the controller's model (where the beam's
+      reaction, amplified by that mode, is what the feedforward mis-plans off nominal),
+      each harmonic of the hub error decaying at sigma = 5 / t_join: settled to e^-5
+      within the start's join;
+    * omega_0: the value in [2 omega_cl1, omega_cl2] that maximises the least decay rate
+      of the loop's oscillatory poles on the robustness plants (the payload range's ends,
+      and the gear stiffness at the ends of ``gear_range``, modal damping
+      ``robust_damping``), the internal model included: the first clamped mode wants a
+      stiff servo, the second a soft one, and a softer gear takes phase from the second;
+    * anti-windup: the first integral bleeds a fraction 1 - exp(-omega_0 Ts) of the cut
+      torque per sample.
+    """
+    if int(sensors.delay):
+        raise ConfigError("controller.rig.feedback = 'servo' has no model of a computation "
+                          "delay: it needs sensors.delay = 0")
+    Ts = rules.sample_time
+    wcl = clamped_frequencies(model)
+    if wcl.size < 2:
+        raise DesignError("controller.rig.feedback = 'servo' brackets its bandwidth by the "
+                          "first two clamped beam modes: it needs a model with n >= 2 modes")
+    omegas, decay = [], None
+    if task.kind == "sine" and rules.internal_model:
+        w_ref = 2 * np.pi * task.frequency
+        omegas = [k * w_ref for k in range(1, int(np.floor(wcl[0] / w_ref + 1e-9)) + 1)]
+        t_join = rules.t_join if rules.t_join is not None else 1.0 / task.frequency
+        decay = 5.0 / t_join
+    base = robustness_plants(model, replace(rules, link_noise="robust"))
+    K = model.params.gear_stiffness
+    plants = base + [ArmModel(base[0].params.replace(tip_mass=model.params.tip_mass,
+                                                     gear_stiffness=g * K),
+                              model.n_modes, model.nonlinearity) for g in rules.gear_range]
+
+    def blocks_at(w0):
+        g = 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0
+        bl = hub_loop_blocks(model, sensors, w0, Ts, anti_windup=g)
+        if omegas:
+            bl = plug_in_resonators(bl, sensors, model, Ts, omegas, decay)
+        return bl
+
+    def measure(logw):
+        return _least_decay(blocks_at(math.exp(logw)), plants, Ts, sensors)
+
+    lo, hi = math.log(2.0 * wcl[0]), math.log(wcl[1])
+    grid = np.linspace(lo, hi, 25)
+    vals = [measure(x) for x in grid]
+    i = int(np.argmax(vals))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    gold = (math.sqrt(5) - 1) / 2
+    c, d = b - gold * (b - a), a + gold * (b - a)
+    fc, fd = measure(c), measure(d)
+    for _ in range(30):
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - gold * (b - a)
+            fc = measure(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + gold * (b - a)
+            fd = measure(d)
+    w0 = math.exp(0.5 * (a + b))
+    least = measure(math.log(w0))
+    if not least > 0:
+        im = "with" if omegas else "without"
+        raise DesignError("controller.rig.feedback = 'servo': no bandwidth in "
+                          f"[{2 * wcl[0]:.4g}, {wcl[1]:.4g}] rad/s keeps the payloads "
+                          f"{rules.payload_range} kg and the gear stiffness x"
+                          f"{rules.gear_range[0]:g}-{rules.gear_range[1]:g} stable {im} an "
+                          f"internal model (least decay {least:.3g} /s)")
+    info = {"servo_omega_0": w0, "servo_least_decay_per_s": least,
+            "servo_bracket": [2.0 * float(wcl[0]), float(wcl[1])],
+            "clamped_frequencies": [float(w) for w in wcl],
+            "internal_model_harmonics": omegas, "internal_model_decay_per_s": decay,
+            "anti_windup_fraction": 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0}
+    return blocks_at(w0), info
+
+
 def _reference_tables(model, sensors, tab, rules: RigRules, delay: int):
     """(x_ref, z_ref, tau) of a table: the plan's states, or the model's own held response
     to the table; the reference's measurement; the torque, shifted by the delay."""
@@ -409,7 +529,7 @@ def _law_tables(feedback, model, x_ref, z_ref, tau, ref):
     the run is measured against.  The composite's law reads x_rigid + (estimated deviation
     from the planned state): its slow part the hub error, its fast part the fast states'
     deviation from the plan's; its reference has no M_s ddtheta*/N (the table holds it)."""
-    if feedback == "lqg":
+    if feedback in ("lqg", "servo"):
         return (tau, x_ref, z_ref), ref
     N = model.params.gear_ratio
     nd = model.n_modes + 2
@@ -489,8 +609,12 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
      zeta_reg, delay, g_aw, hub, S_F, link_measure, x_ref, z_ref, tau) = _shared_design(
         params, n_modes, nonlinearity, sensors, task, rules)
     fftab, law_ref = _law_tables(feedback, model, x_ref, z_ref, tau, ref)
+    servo_info = None
     if feedback == "lqg":
         blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
+        law = None
+    elif feedback == "servo":
+        blocks, servo_info = _servo_design(model, sensors, task, rules)
         law = None
     else:
         if delay:
@@ -516,6 +640,14 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
         "K_check": reg.check["K_rel_diff_scipy"], "KF_check": kf.check,
         "reference_state": rules.reference_state, **ff_info,
         "design_seconds": time.perf_counter() - tic}
+    if servo_info is not None:
+        # the servo reads the encoders only: the estimator and regulator are not its own
+        for k in ("dist_order", "sigma_w", "S_w", "S_F", "link_noise_rule",
+                  "link_noise_measure", "kf_min_damping", "omega_f", "filter_pole",
+                  "filtered_channels", "r", "omega_c", "omega_z", "k_c", "harmonics",
+                  "regulator_min_damping", "anti_windup_fraction", "K_check", "KF_check"):
+            info.pop(k)
+        info.update(servo_info)
     return {"model": model, "blocks": blocks, "ff": fftab, "x_ref": x_ref, "ref": law_ref,
             "law": law, "kf": kf, "reg": reg, "info": info, "path": path, "delay": delay}
 
@@ -525,7 +657,8 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
     """The rig controller on the controller's model for a sensor set and a task.
 
     Returns (:class:`RigController`, info).  ``feedback`` "lqg" (the design of this
-    module) or "composite" (the paper's structure on the same estimator, for comparison).
+    module), "composite" (the paper's structure on the same estimator, for comparison) or
+    "servo" (the hub servo with a plug-in internal model, for the sine).
     ``coefficients``: the planned path's transition coefficients in place of the plan's
     own (the feedback is the same design; :mod:`flexarm.sim.closed_loop_plan` chooses
     them on the closed loop).  An unobservable sensor set, a reference the torque limit
@@ -560,7 +693,10 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
     if d["law"] is not None:
         law = d["law"][1].composite(model, ref)
     ctrl = RigController(model, d["blocks"], rules.sample_time, sensors, fft,
-                         rules.torque_limit, ref, law=law, kf=d["kf"], reg=d["reg"],
-                         info=info, name="rig" if feedback == "lqg" else "rig_composite",
+                         rules.torque_limit, ref, law=law,
+                         kf=None if feedback == "servo" else d["kf"],
+                         reg=None if feedback == "servo" else d["reg"],
+                         info=info, name={"lqg": "rig", "composite": "rig_composite",
+                                          "servo": "rig_servo"}[feedback],
                          x_reference=x_ref)
     return ctrl, dict(info)

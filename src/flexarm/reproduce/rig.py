@@ -26,7 +26,7 @@ import numpy as np
 
 from ..arm import ArmModel, SensorSet
 from ..control import Quintic, Sine
-from ..control.rig import RigRules, RigTask
+from ..control.rig import RigRules, RigTask, design_rig
 from ..io.plotting import plot_compare
 from ..sim import Disturbance, FlexiblePlant, run_metrics, simulate
 from ..sim.closed_loop_plan import rig_controller
@@ -107,21 +107,25 @@ def _rig_runs(model, sensors, task, rules, dist, kind):
 
 def _payload_runs(model, sensors, tasks, rules, dist, new):
     """The new design (``new``: its sine and move controllers), its model kept at the
-    nominal payload, on plants of each of :data:`PAYLOADS`: the sine's hub error, and the
-    move's residual tip and hub error with the closed-loop plan (the default) and the
-    open-loop one.  {key: [value per payload]}."""
+    nominal payload, on plants of each of :data:`PAYLOADS`: the sine's hub error (and the
+    servo feedback's, ``feedback="servo"``), and the move's residual tip and hub error
+    with the closed-loop plan (the default) and the open-loop one.
+    {key: [value per payload]}."""
     move = tasks["rest_to_rest"]
-    ctrls = {"sine": new["sine"], "move_closed_loop": new["rest_to_rest"],
+    ctrls = {"sine": new["sine"],
+             "sine_servo": design_rig(model, sensors, tasks["sine"], rules, "servo")[0],
+             "move_closed_loop": new["rest_to_rest"],
              "move_open_loop": rig_controller(model, sensors, move, rules,
                                               plan="open_loop")[0]}
     out: dict = {"tip_mass_kg": list(PAYLOADS)}
     for mass in PAYLOADS:
         plant = FlexiblePlant(model.with_params(tip_mass=mass))
         for key, ctrl in ctrls.items():
-            task = tasks["sine"] if key == "sine" else move
+            sine_run = key.startswith("sine")
+            task = tasks["sine"] if sine_run else move
             m = run_metrics(simulate(plant, ctrl, task.duration, dist), 1.0, ctrl.reference)
-            names = ("max_abs_error_deg",) if key == "sine" else ("residual_tip_mm",
-                                                                   "hub_error_deg")
+            names = ("max_abs_error_deg",) if sine_run else ("residual_tip_mm",
+                                                              "hub_error_deg")
             for name in names:
                 out.setdefault(f"{key}_{name}", []).append(m.get(name))
     return out
@@ -294,14 +298,17 @@ def _report(lines, rows, model, tasks, payloads):
         "12's targets there: sine max abs e <= 0.005 deg; move residual tip <= 0.02 mm and "
         "hub error <= 0.002 deg). The sine's miss is a forced third harmonic near a "
         "zero of the torque-to-hub channel. The LQG does not remove it because it feeds "
-        "back the beam's estimated states. A stiff hub servo that reads only the encoders "
-        "removes most of it, but leaves the beam's clamped modes undamped (`docs/rig.md`, "
-        "'Off-nominal payload', 'A stiff hub servo').", "",
-        "| plant tip mass [kg] | sine: max abs e [deg] | move, closed-loop plan: residual "
-        "tip [mm] | hub error [deg] | move, open-loop plan: residual tip [mm] | hub error "
-        "[deg] |", "|---|---|---|---|---|---|"]
+        "back the beam's estimated states. The servo feedback (`feedback = \"servo\"`: a "
+        "hub servo on the two encoders with a plug-in internal model at the sine's "
+        "harmonics) removes most of it, but does not damp the beam: its clamped modes "
+        "ring at about their structural damping (`docs/rig.md`, 'The servo feedback').",
+        "", "| plant tip mass [kg] | sine, LQG: max abs e [deg] | sine, servo: max abs e "
+        "[deg] | move, closed-loop plan: residual tip [mm] | hub error [deg] | move, "
+        "open-loop plan: residual tip [mm] | hub error [deg] |",
+        "|---|---|---|---|---|---|---|"]
     for i, mass in enumerate(payloads["tip_mass_kg"]):
         lines.append(f"| {mass:g} | {_fmt(payloads['sine_max_abs_error_deg'][i])} | "
+                     f"{_fmt(payloads['sine_servo_max_abs_error_deg'][i])} | "
                      f"{_fmt(payloads['move_closed_loop_residual_tip_mm'][i])} | "
                      f"{_fmt(payloads['move_closed_loop_hub_error_deg'][i])} | "
                      f"{_fmt(payloads['move_open_loop_residual_tip_mm'][i])} | "

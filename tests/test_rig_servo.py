@@ -1,0 +1,112 @@
+"""The rig's servo feedback (design_rig(..., feedback="servo")): its rules as stated
+(harmonics, decay, the bandwidth's max-min), its loop on every robustness plant, the
+sine off nominal, and its one-line errors (docs/rig.md, "The servo feedback")."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import flexarm as fa
+from flexarm.arm import SensorSet
+from flexarm.arm.linear import channel_zeros
+from flexarm.control import analysis
+from flexarm.control.hub_loop import hub_loop_blocks
+from flexarm.control.reference_shift import plug_in_resonators
+from flexarm.control.rig import RigRules, RigTask, clamped_frequencies, design_rig
+from flexarm.errors import ConfigError, DesignError
+
+P = fa.TABLE_I
+MODEL = fa.ArmModel(P, 2)
+RIG = SensorSet.rig()
+TASK = RigTask.sine(duration=5.0)
+
+
+@pytest.fixture(scope="module")
+def servo():
+    return design_rig(MODEL, RIG, TASK, feedback="servo")
+
+
+def test_clamped_frequencies_are_the_joint_channels_zeros():
+    """The hub-held beam's frequencies are the zeros of tau_M -> theta_J (the channel's
+    zeros from python-control, 1e-6 relative: two eigenvalue solvers)."""
+    z = channel_zeros(MODEL)["theta_J"]
+    zj = np.sort(z[z.imag > 0].imag)
+    np.testing.assert_allclose(zj, clamped_frequencies(MODEL), rtol=1e-6)
+
+
+def test_rules_as_stated(servo):
+    """Harmonics k x 2 pi up to the first clamped frequency (19.79 rad/s: k = 1, 2, 3),
+    decay 5 / t_join = 5 /s, and omega_0 inside [2 omega_cl1, omega_cl2] at the max-min of
+    the least decay over the robustness plants (neighbours 3 % away are no better)."""
+    ctrl, info = servo
+    assert ctrl.name == "rig_servo" and ctrl.kf is None
+    wcl = clamped_frequencies(MODEL)
+    np.testing.assert_allclose(info["internal_model_harmonics"],
+                               [2 * np.pi * k for k in (1, 2, 3)])
+    assert 3 * 2 * np.pi <= wcl[0] < 4 * 2 * np.pi
+    assert info["internal_model_decay_per_s"] == pytest.approx(5.0)
+    w0 = info["servo_omega_0"]
+    assert 2 * wcl[0] < w0 < wcl[1]
+    K = P.gear_stiffness
+    plants = [fa.ArmModel(P.replace(modal_damping=0.001, **ch), 2)
+              for ch in ({"tip_mass": 0.15}, {"tip_mass": 0.25},
+                         {"gear_stiffness": 0.7 * K}, {"gear_stiffness": 1.5 * K})]
+
+    def least(w):
+        bl = hub_loop_blocks(MODEL, RIG, w, 1e-3, anti_windup=1 - np.exp(-w * 1e-3))
+        bl = plug_in_resonators(bl, RIG, MODEL, 1e-3, info["internal_model_harmonics"], 5.0)
+        out = np.inf
+        for pm in plants:
+            _, z, _ = analysis.block_closed_loop(bl, 1e-3, RIG, pm)
+            s = np.log(z.astype(complex)) / 1e-3
+            out = min(out, -s[s.imag > 1e-6].real.max())
+        return out
+
+    best = least(w0)
+    assert best == pytest.approx(info["servo_least_decay_per_s"], rel=1e-6)
+    assert best > 0
+    assert least(0.97 * w0) <= best + 1e-6 and least(1.03 * w0) <= best + 1e-6
+    with pytest.raises(ValueError, match="no state estimator"):
+        ctrl.state_estimate(0)
+
+
+def test_loop_stable_on_every_robustness_plant(servo):
+    """Spectral radius < 1 on n = 2, 4, 8 plants at 0.15 / 0.2 / 0.25 kg and with the
+    gear stiffness x0.7 / x1.5, modal damping 0.001 (issue 12, rule 8 of the servo)."""
+    ctrl, _ = servo
+    K = P.gear_stiffness
+    for n in (2, 4, 8):
+        for ch in ({"tip_mass": 0.15}, {}, {"tip_mass": 0.25},
+                   {"gear_stiffness": 0.7 * K}, {"gear_stiffness": 1.5 * K}):
+            pm = fa.ArmModel(P.replace(modal_damping=0.001, **ch), n)
+            _, z, _ = analysis.measured_closed_loop(ctrl, pm)
+            assert np.abs(z).max() < 1.0, (n, ch)
+
+
+def test_sine_on_the_full_plant(servo):
+    """The elastica plant, rig sensors (seed 0), E(t) on, 5 s: nominal max |e| over
+    [1, 5] s <= 0.002 deg (measured 0.0002), at 0.15 kg <= 0.005 deg (measured 0.0032;
+    the LQG leaves 0.23), peak torque <= 0.5 N m."""
+    ctrl, _ = servo
+    E = fa.Disturbance(20.0, 1.0, entry="acceleration")
+    for mass, bound in ((0.2, 0.002), (0.15, 0.005)):
+        pl = fa.FlexiblePlant(fa.ArmModel(P.replace(tip_mass=mass), 2))
+        res = fa.simulate(pl, ctrl, 5.0, E)
+        assert res.success
+        w = res.t >= 1.0
+        assert np.degrees(np.abs(res.error[w])).max() <= bound
+        assert np.abs(res.tau).max() <= 0.5
+
+
+def test_errors_name_the_setting():
+    with pytest.raises(ConfigError, match="delay"):
+        design_rig(MODEL, dataclasses.replace(RIG, delay=1), TASK, feedback="servo")
+    with pytest.raises(DesignError, match="n >= 2"):
+        design_rig(fa.ArmModel(P, 1), RIG, TASK, feedback="servo")
+    # without a periodic reference there is no internal model, and then no bandwidth
+    # keeps every robustness plant stable: the rule says so instead of designing
+    with pytest.raises(DesignError, match="without an internal model"):
+        design_rig(MODEL, RIG, RigTask.rest_to_rest(), feedback="servo")
+    with pytest.raises(ConfigError, match="gear_range"):
+        RigRules(gear_range=(1.2, 1.5))
