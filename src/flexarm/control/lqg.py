@@ -47,7 +47,7 @@ from .estimation import KalmanFilter
 from .lti import LinearController
 
 __all__ = ["RegulatorRules", "Regulator", "design_regulator", "energy_weight",
-           "resonator_block", "realization", "RigController", "min_damping"]
+           "resonator_block", "realization", "RigController", "min_damping", "grid_max"]
 
 
 def resonator_block(omegas, Ts, integral=True):
@@ -80,6 +80,29 @@ def energy_weight(model) -> np.ndarray:
     W[:nd, :nd] = 0.5 * model.stiffness_matrix()
     W[nd:, nd:] = 0.5 * M
     return W
+
+
+def grid_max(f, grid, iters: int = 40):
+    """Maximise f over a 1-D grid: the best grid point, then a golden section between its
+    neighbours.  Returns (x, f(x), [f on the grid]); the rules' scalar optima (the torque
+    weight here, the servo's bandwidth in :mod:`flexarm.control.rig`) are found so."""
+    vals = [f(x) for x in grid]
+    i = int(np.argmax(vals))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    g = (np.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(iters):
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    x = 0.5 * (a + b)
+    return x, f(x), vals
 
 
 def min_damping(z, band, Ts, oscillatory_only=False) -> float:
@@ -190,23 +213,8 @@ def design_regulator(em, rules: RegulatorRules = RegulatorRules()) -> Regulator:
 
     if rules.r is None:
         grid = np.logspace(-5, 2, 57)
-        vals = [zeta(r) for r in grid]
-        i = int(np.argmax(vals))
-        a, b = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, grid.size - 1)])
-        g = (np.sqrt(5) - 1) / 2        # golden section on log r
-        c, d = b - g * (b - a), a + g * (b - a)
-        fc, fd = zeta(np.exp(c)), zeta(np.exp(d))
-        for _ in range(40):
-            if fc > fd:
-                b, d, fd = d, c, fc
-                c = b - g * (b - a)
-                fc = zeta(np.exp(c))
-            else:
-                a, c, fc = c, d, fd
-                d = a + g * (b - a)
-                fd = zeta(np.exp(d))
-        r = float(np.exp(0.5 * (a + b)))
-        best = zeta(r)
+        log_r, best, vals = grid_max(lambda x: zeta(np.exp(x)), np.log(grid))
+        r = float(np.exp(log_r))
         flat = [g_ for g_, v in zip(grid, vals, strict=True) if v >= 0.99 * best]
         if flat and max(flat) > r:
             r = float(max(flat))

@@ -89,17 +89,19 @@ def shift_reference(blocks, sensors, F, B_r, G, direct: bool = True):
 
 
 def shift_response(blocks, sensors, model, sample_time: float, omegas,
-                   direct: bool = True) -> np.ndarray:
+                   direct: bool = True, plant=None) -> np.ndarray:
     """T(j omega): a shift of the joint reference to the joint encoder's reading, on the
     sampled loop of ``blocks`` around ``model`` linearised at rest (complex, per omega);
-    ``direct`` as in :func:`shift_reference`.
+    ``direct`` as in :func:`shift_reference`; ``plant``: ``model``'s
+    :func:`~flexarm.control.analysis.sampled_plant`, to reuse.
 
     1 means the hub follows the shift exactly."""
     A, B, Bw, C, D = blocks
     j = _channel(sensors, "joint_encoder", "a reference shift")
     if int(sensors.delay):
         raise ConfigError("shift_response: sensors.delay = 1 is not supported; allowed: 0")
-    plant = analysis.sampled_plant(model, sample_time, sensors)
+    if plant is None:
+        plant = analysis.sampled_plant(model, sample_time, sensors)
     Acl, _, n = analysis.block_closed_loop(blocks, sample_time, sensors, model, plant)
     _, Pg, Cp = plant
     nc = A.shape[0]
@@ -117,10 +119,10 @@ def shift_response(blocks, sensors, model, sample_time: float, omegas,
 
 
 def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
-                       decay: float, direct: bool = True):
+                       decay: float, direct: bool = True, plant=None):
     """``blocks`` with a resonator per frequency in ``omegas`` (rad/s) shifting the joint
     reference, each harmonic of the hub error decaying at ``decay`` (1/s) on ``model``
-    (module docstring); ``direct`` as in :func:`shift_reference`.  Resonator state
+    (module docstring); ``direct`` and ``plant`` as in :func:`shift_response`.  Resonator state
     (cos, sin) per frequency, after the servo's."""
     j = _channel(sensors, "joint_encoder", "the plug-in internal model")
     omegas = [float(w) for w in omegas]
@@ -131,7 +133,7 @@ def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
                               f"< {nyquist:.4g} rad/s (the Nyquist frequency)")
     if not (np.isfinite(decay) and decay > 0):
         raise ConfigError(f"internal model decay = {decay!r}; allowed: a rate > 0 1/s")
-    T = shift_response(blocks, sensors, model, sample_time, omegas, direct)
+    T = shift_response(blocks, sensors, model, sample_time, omegas, direct, plant)
     if np.any(np.abs(T) < 1e-6):
         raise ConfigError("the servo does not move the hub at an internal model "
                           "frequency (|T| < 1e-6): leave that frequency out")

@@ -84,7 +84,7 @@ from . import feedforward as ff
 from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
 from .hub_loop import hub_loop_blocks
-from .lqg import RegulatorRules, RigController, design_regulator, min_damping, realization
+from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
 from .reference_shift import plug_in_resonators
 from .references import PlannedReference, Sine
@@ -413,12 +413,13 @@ def clamped_frequencies(model) -> np.ndarray:
     return np.sqrt(np.abs(np.sort(w2)))
 
 
-def _least_decay(blocks, plants, Ts, sensors):
+def _least_decay(blocks, sampled, Ts, sensors):
     """The least decay rate (1/s) of the oscillatory poles of the sampled loop of
-    ``blocks`` on each of ``plants`` (real poles are the servo's own and decay fast)."""
+    ``blocks`` on each of the ``sampled`` plants (:func:`analysis.sampled_plant`; real
+    poles are the servo's own and decay fast)."""
     worst = np.inf
-    for pm in plants:
-        _, z, _ = analysis.block_closed_loop(blocks, Ts, sensors, pm)
+    for plant in sampled:
+        _, z, _ = analysis.block_closed_loop(blocks, Ts, sensors, None, plant)
         s = np.log(z.astype(complex)) / Ts
         s = s[s.imag > 1e-6]
         worst = min(worst, float(-s.real.max()))
@@ -455,41 +456,29 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
         omegas = [k * w_ref for k in range(1, int(np.floor(wcl[0] / w_ref + 1e-9)) + 1)]
         t_join = rules.t_join if rules.t_join is not None else 1.0 / task.frequency
         decay = 5.0 / t_join
-    base = robustness_plants(model, replace(rules, link_noise="robust"))
     K = model.params.gear_stiffness
-    plants = base + [ArmModel(base[0].params.replace(tip_mass=model.params.tip_mass,
-                                                     gear_stiffness=g * K),
-                              model.n_modes, model.nonlinearity) for g in rules.gear_range]
+    floor = model.params.replace(modal_damping=max(rules.robust_damping, 0.0))
+    ends = ([{"tip_mass": m} for m in rules.payload_range]
+            + [{"gear_stiffness": g * K} for g in rules.gear_range])
+    # sampled once: the search below closes the loop on them some sixty times
+    sampled = [analysis.sampled_plant(ArmModel(floor.replace(**e), model.n_modes,
+                                               model.nonlinearity), Ts, sensors)
+               for e in ends]
+    nominal = analysis.sampled_plant(model, Ts, sensors)
+
+    def anti_windup(w0):
+        return 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0
 
     def blocks_at(w0):
-        g = 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0
-        bl = hub_loop_blocks(model, sensors, w0, Ts, anti_windup=g)
+        bl = hub_loop_blocks(model, sensors, w0, Ts, anti_windup=anti_windup(w0))
         if omegas:
-            bl = plug_in_resonators(bl, sensors, model, Ts, omegas, decay)
+            bl = plug_in_resonators(bl, sensors, model, Ts, omegas, decay, plant=nominal)
         return bl
 
-    def measure(logw):
-        return _least_decay(blocks_at(math.exp(logw)), plants, Ts, sensors)
-
-    lo, hi = math.log(2.0 * wcl[0]), math.log(wcl[1])
-    grid = np.linspace(lo, hi, 25)
-    vals = [measure(x) for x in grid]
-    i = int(np.argmax(vals))
-    a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    gold = (math.sqrt(5) - 1) / 2
-    c, d = b - gold * (b - a), a + gold * (b - a)
-    fc, fd = measure(c), measure(d)
-    for _ in range(30):
-        if fc > fd:
-            b, d, fd = d, c, fc
-            c = b - gold * (b - a)
-            fc = measure(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + gold * (b - a)
-            fd = measure(d)
-    w0 = math.exp(0.5 * (a + b))
-    least = measure(math.log(w0))
+    grid = np.linspace(math.log(2.0 * wcl[0]), math.log(wcl[1]), 25)
+    log_w0, least, _ = grid_max(
+        lambda x: _least_decay(blocks_at(math.exp(x)), sampled, Ts, sensors), grid, 30)
+    w0 = math.exp(log_w0)
     if not least > 0:
         im = "with" if omegas else "without"
         raise DesignError("controller.rig.feedback = 'servo': no bandwidth in "
@@ -501,7 +490,7 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
             "servo_bracket": [2.0 * float(wcl[0]), float(wcl[1])],
             "clamped_frequencies": [float(w) for w in wcl],
             "internal_model_harmonics": omegas, "internal_model_decay_per_s": decay,
-            "anti_windup_fraction": 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0}
+            "anti_windup_fraction": anti_windup(w0)}
     return blocks_at(w0), info
 
 
@@ -529,7 +518,7 @@ def _law_tables(feedback, model, x_ref, z_ref, tau, ref):
     the run is measured against.  The composite's law reads x_rigid + (estimated deviation
     from the planned state): its slow part the hub error, its fast part the fast states'
     deviation from the plan's; its reference has no M_s ddtheta*/N (the table holds it)."""
-    if feedback in ("lqg", "servo"):
+    if feedback != "composite":
         return (tau, x_ref, z_ref), ref
     N = model.params.gear_ratio
     nd = model.n_modes + 2
@@ -605,16 +594,14 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
     ``design_seconds`` is this call's time: the shared part is designed once for both
     feedbacks."""
     tic = time.perf_counter()
+    if feedback == "servo":
+        return _servo_only(params, n_modes, nonlinearity, sensors, task, rules, tic)
     (model, Ts, tab, ref, ff_info, path, m, sigma_w, S_w, w1, w2, w_f, a, filters, kf, reg,
      zeta_reg, delay, g_aw, hub, S_F, link_measure, x_ref, z_ref, tau) = _shared_design(
         params, n_modes, nonlinearity, sensors, task, rules)
     fftab, law_ref = _law_tables(feedback, model, x_ref, z_ref, tau, ref)
-    servo_info = None
     if feedback == "lqg":
         blocks = realization(kf, reg, hub, delay, anti_windup=g_aw)
-        law = None
-    elif feedback == "servo":
-        blocks, servo_info = _servo_design(model, sensors, task, rules)
         law = None
     else:
         if delay:
@@ -640,16 +627,24 @@ def _design(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRul
         "K_check": reg.check["K_rel_diff_scipy"], "KF_check": kf.check,
         "reference_state": rules.reference_state, **ff_info,
         "design_seconds": time.perf_counter() - tic}
-    if servo_info is not None:
-        # the servo reads the encoders only: the estimator and regulator are not its own
-        for k in ("dist_order", "sigma_w", "S_w", "S_F", "link_noise_rule",
-                  "link_noise_measure", "kf_min_damping", "omega_f", "filter_pole",
-                  "filtered_channels", "r", "omega_c", "omega_z", "k_c", "harmonics",
-                  "regulator_min_damping", "anti_windup_fraction", "K_check", "KF_check"):
-            info.pop(k)
-        info.update(servo_info)
     return {"model": model, "blocks": blocks, "ff": fftab, "x_ref": x_ref, "ref": law_ref,
             "law": law, "kf": kf, "reg": reg, "info": info, "path": path, "delay": delay}
+
+
+def _servo_only(params, n_modes, nonlinearity, sensors, task, rules, tic):
+    """:func:`_design` of ``feedback = "servo"``: the plan and the servo, no estimator or
+    regulator (the servo reads the two encoders only)."""
+    model = ArmModel(params, n_modes, nonlinearity)
+    blocks, servo_info = _servo_design(model, sensors, task, rules)
+    tab, ref, ff_info, path = _plan(params, n_modes, nonlinearity, task, rules)
+    x_ref, z_ref, tau = _reference_tables(model, sensors, tab, rules, 0)
+    info = {"feedback": "servo", "sample_time": rules.sample_time,
+            "torque_limit": rules.torque_limit, "delay": 0,
+            "reference_state": rules.reference_state, **ff_info, **servo_info,
+            "design_seconds": time.perf_counter() - tic}
+    return {"model": model, "blocks": blocks, "ff": (tau, x_ref, z_ref), "x_ref": x_ref,
+            "ref": ref, "law": None, "kf": None, "reg": None, "info": info, "path": path,
+            "delay": 0}
 
 
 def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
@@ -694,8 +689,7 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
         law = d["law"][1].composite(model, ref)
     ctrl = RigController(model, d["blocks"], rules.sample_time, sensors, fft,
                          rules.torque_limit, ref, law=law,
-                         kf=None if feedback == "servo" else d["kf"],
-                         reg=None if feedback == "servo" else d["reg"],
+                         kf=d["kf"], reg=d["reg"],
                          info=info, name={"lqg": "rig", "composite": "rig_composite",
                                           "servo": "rig_servo"}[feedback],
                          x_reference=x_ref)
