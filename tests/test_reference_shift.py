@@ -15,6 +15,7 @@ from flexarm.control.reference_shift import (
     plug_in_resonators,
     shift_reference,
     shift_response,
+    torque_response,
 )
 from flexarm.errors import ConfigError
 
@@ -59,23 +60,51 @@ def test_servo_follows_a_shift_at_the_sine_harmonics():
     assert np.all(np.abs(np.degrees(np.angle(T))) < 5.0)
 
 
-def test_resonators_decay_at_the_stated_rate():
-    """With a decay small against the harmonics' spacing (1 /s against 6.3 rad/s) the
-    averaged rule holds: the loop has a pole within 15 % of -decay + j omega_k for each
-    (frequency within 3 %).  The third harmonic sits next to the first clamped beam mode
-    (19.8 rad/s), where T varies fastest: 0.89 /s there."""
-    blocks = plug_in_resonators(SERVO, RIG, MODEL, TS, HARMONICS, 1.0)
-    _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, MODEL)
-    s = np.log(z.astype(complex)) / TS
-    for w in HARMONICS:
-        p = s[np.argmin(np.abs(s - (-1.0 + 1j * w)))]
-        assert -p.real == pytest.approx(1.0, rel=0.15)
-        assert p.imag == pytest.approx(w, rel=0.03)
-    # and the loop is stable on a beam with modal damping 0.001 (on TABLE I's undamped
-    # beam the servo alone is not: its clamped modes grow slowly)
-    pm = fa.ArmModel(P.replace(modal_damping=0.001), 2)
-    _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, pm)
-    assert np.abs(z).max() < 1.0
+@pytest.mark.parametrize("direct", [True, False])
+def test_resonators_poles_are_placed(direct):
+    """The placement puts a pole of the loop at -decay + j omega_k for each resonator, to
+    1e-6 /s, at the servo design's 5 /s on five odd harmonics (6 rad/s and more apart,
+    where the averaged rule would leave 0.6 /s) and at 1 /s.  The other poles are not
+    placed: with the shift on the servo's whole input (``direct``, the design's path) the
+    loop is stable on a beam with modal damping 0.001 (on TABLE I's undamped beam the
+    servo alone is not: its clamped modes grow slowly); on its integrals alone, with five
+    resonators, a real pole leaves the unit circle (1.0009), which is what the designs'
+    own stability checks are for."""
+    odd = [2 * np.pi * k for k in (1, 3, 5, 7, 9)]
+    for omegas, decay in ((HARMONICS, 1.0), (odd, 5.0)):
+        blocks = plug_in_resonators(SERVO, RIG, MODEL, TS, omegas, decay, direct=direct)
+        _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, MODEL)
+        s = np.log(z.astype(complex)) / TS
+        for w in omegas:
+            assert np.abs(s - (-decay + 1j * w)).min() < 1e-6
+        pm = fa.ArmModel(P.replace(modal_damping=0.001), 2)
+        _, z, _ = analysis.block_closed_loop(blocks, TS, RIG, pm)
+        assert (np.abs(z).max() < 1.0) == (direct or omegas is HARMONICS)
+
+
+def test_torque_response_is_the_loops_steady_response():
+    """torque_response against a time-domain run of the same sampled loop driven by a
+    sinusoidal torque at the motor: the joint reading's steady amplitude and phase, to
+    1e-6 relative (an independent route: iteration, not the resolvent).  The beam has
+    modal damping 0.05 here, so that the run's start has died out (TABLE I's clamped mode
+    would ring for minutes)."""
+    model = fa.ArmModel(P.replace(modal_damping=0.05), 2)
+    plant = analysis.sampled_plant(model, TS, RIG)
+    Acl, _, n = analysis.block_closed_loop(SERVO, TS, RIG, model, plant)
+    _, Pg, Cp = plant
+    w = 3 * 2 * np.pi
+    (H,) = torque_response(SERVO, RIG, model, TS, [w], plant=plant)
+    x = np.zeros(Acl.shape[0])
+    b = np.zeros(Acl.shape[0])
+    b[:n] = Pg[:, 0]
+    N = 20000
+    y = np.empty(N)
+    for k in range(N):
+        y[k] = Cp[1] @ x[:n]
+        x = Acl @ x + b * np.cos(w * k * TS)
+    tail = np.arange(N - 1000, N)   # the last second, 3 whole periods
+    c = 2.0 / tail.size * (y[tail] @ np.exp(-1j * w * tail * TS))
+    assert c == pytest.approx(H, rel=1e-6)
 
 
 def test_internal_model_rejects_a_torque_at_its_frequencies():

@@ -14,20 +14,26 @@ so the servo sees :math:`e - \rho` on its joint channel.  The hub error itself,
 read and what the targets measure.
 
 **Plug-in internal model** (:func:`plug_in_resonators`).  One resonator per frequency
-:math:`\omega_k`, driven by the hub error.  On the controller's model the servo closed
-loop carries a reference shift to the hub error as :math:`T(j\omega)`
-(:func:`shift_response`), and the resonator's impulse response is
+:math:`\omega_k`, driven by the hub error: :math:`r_{k+1} = F r_k + b\,e_k` with
+:math:`F` the exact rotations of :func:`flexarm.control.lqg.resonator_block`.  On the
+controller's model the servo closed loop carries a reference shift to the hub reading as
+:math:`T(z)` (:func:`shift_response`), so the loop with the resonators has a pole at
+:math:`z` exactly where
 
 .. math::
 
-    \rho(t) = -\frac{2\sigma}{|T_k|}\cos(\omega_k t + \arg T_k)\,T_s, \qquad
-    T_k = T(j\omega_k),
+    T(z)\, G\,(zI - F)^{-1} b = 1 .
 
-so that, averaged over a period, the error's phasor at :math:`\omega_k` obeys
-:math:`\dot c = -\sigma c`: each harmonic of the error decays at :math:`\sigma` on the
-model.  The averaging holds while :math:`\sigma` is small against the spacing of the
-frequencies and :math:`T` varies little across :math:`\sigma`; the loop's poles are what
-decides (:func:`flexarm.control.analysis.block_closed_loop`).
+That condition is linear in :math:`G`: asked at the m points
+:math:`z_k = e^{(-\sigma + j\omega_k) T_s}` it is m complex, 2m real equations for the 2m
+entries of :math:`G`, and their solution places the resonators' poles at
+:math:`-\sigma \pm j\omega_k` on the model, whatever their spacing (the servo's own poles
+and the beam's move, and are checked apart).  For a single resonator with :math:`\sigma`
+small against the frequencies' spacing it is the averaged rule
+:math:`\rho(t) = -(2\sigma/|T_k|)\cos(\omega_k t + \arg T_k)\,T_s`, the phasor of the
+error at :math:`\omega_k` obeying :math:`\dot c = -\sigma c`; with several resonators at
+:math:`\sigma = 5` /s, 6 rad/s apart, the averaged rule leaves poles decaying at 0.6 /s,
+and the placement is what holds the stated rate.
 
 **Integral force feedback** (:func:`integral_force_feedback`).  The root strain gauge
 reads the beam's moment on the hub.  Moving a held hub at a rate proportional to that
@@ -50,7 +56,7 @@ from ..errors import ConfigError
 from . import analysis
 from .lqg import resonator_block
 
-__all__ = ["shift_reference", "shift_response", "plug_in_resonators",
+__all__ = ["shift_reference", "shift_response", "torque_response", "plug_in_resonators",
            "integral_force_feedback"]
 
 
@@ -88,6 +94,32 @@ def shift_reference(blocks, sensors, F, B_r, G, direct: bool = True):
     return (A2, np.vstack([B, B_r]), np.concatenate([Bw, np.zeros(nr)]), C2, D.copy())
 
 
+def _joint_reading(blocks, sensors, model, sample_time, zs, plant, direct=None):
+    """C_j (z I - Acl)^-1 b at each z of ``zs``, the joint encoder's reading on the sampled
+    loop of ``blocks`` around ``model`` (``plant``: its sampled plant, or None), for a
+    shift of the joint reference (``direct`` as in :func:`shift_reference`), or, with
+    ``direct=None``, for a torque added at the motor that the block does not know of."""
+    if int(sensors.delay):
+        raise ConfigError("a servo loop response with sensors.delay = 1 is not supported; "
+                          "allowed: 0")
+    A, B, Bw, C, D = blocks
+    j = _channel(sensors, "joint_encoder", "a reference shift")
+    if plant is None:
+        plant = analysis.sampled_plant(model, sample_time, sensors)
+    Acl, _, n = analysis.block_closed_loop(blocks, sample_time, sensors, model, plant)
+    _, Pg, Cp = plant
+    b = np.zeros(Acl.shape[0])
+    if direct is None:
+        b[:n] = Pg[:, 0]
+    else:
+        # a shift +rho of the reference is -rho on the block's joint input
+        dj = D[0, j] if direct else 0.0
+        b[:n] = -Pg[:, 0] * dj
+        b[n:] = -B[:, j] - Bw * dj
+    eye = np.eye(Acl.shape[0])
+    return np.array([Cp[j] @ np.linalg.solve(z * eye - Acl, b)[:n] for z in zs])
+
+
 def shift_response(blocks, sensors, model, sample_time: float, omegas,
                    direct: bool = True, plant=None) -> np.ndarray:
     """T(j omega): a shift of the joint reference to the joint encoder's reading, on the
@@ -96,33 +128,24 @@ def shift_response(blocks, sensors, model, sample_time: float, omegas,
     :func:`~flexarm.control.analysis.sampled_plant`, to reuse.
 
     1 means the hub follows the shift exactly."""
-    A, B, Bw, C, D = blocks
-    j = _channel(sensors, "joint_encoder", "a reference shift")
-    if int(sensors.delay):
-        raise ConfigError("shift_response: sensors.delay = 1 is not supported; allowed: 0")
-    if plant is None:
-        plant = analysis.sampled_plant(model, sample_time, sensors)
-    Acl, _, n = analysis.block_closed_loop(blocks, sample_time, sensors, model, plant)
-    _, Pg, Cp = plant
-    nc = A.shape[0]
-    # a shift +rho of the reference is -rho on the block's joint input
-    dj = D[0, j] if direct else 0.0
-    b = np.zeros(Acl.shape[0])
-    b[:n] = -Pg[:, 0] * dj
-    b[n:n + nc] = -B[:, j] - Bw * dj
-    eye = np.eye(Acl.shape[0])
-    out = np.empty(len(omegas), complex)
-    for i, w in enumerate(omegas):
-        x = np.linalg.solve(np.exp(1j * w * sample_time) * eye - Acl, b)
-        out[i] = Cp[j] @ x[:n]
-    return out
+    zs = np.exp(1j * np.asarray(omegas, float) * sample_time)
+    return _joint_reading(blocks, sensors, model, sample_time, zs, plant, bool(direct))
+
+
+def torque_response(blocks, sensors, model, sample_time: float, omegas,
+                    plant=None) -> np.ndarray:
+    """A torque added at the motor, unknown to the block, to the joint encoder's reading
+    (rad per N m, complex, per omega) on the sampled loop of ``blocks`` around ``model``:
+    the hub error a feedforward torque mis-planned by that much leaves."""
+    zs = np.exp(1j * np.asarray(omegas, float) * sample_time)
+    return _joint_reading(blocks, sensors, model, sample_time, zs, plant)
 
 
 def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
                        decay: float, direct: bool = True, plant=None):
     """``blocks`` with a resonator per frequency in ``omegas`` (rad/s) shifting the joint
-    reference, each harmonic of the hub error decaying at ``decay`` (1/s) on ``model``
-    (module docstring); ``direct`` and ``plant`` as in :func:`shift_response`.  Resonator state
+    reference, its poles placed at -decay +- j omega_k on ``model`` (1/s; module
+    docstring); ``direct`` and ``plant`` as in :func:`shift_response`.  Resonator state
     (cos, sin) per frequency, after the servo's."""
     j = _channel(sensors, "joint_encoder", "the plug-in internal model")
     omegas = [float(w) for w in omegas]
@@ -133,17 +156,25 @@ def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
                               f"< {nyquist:.4g} rad/s (the Nyquist frequency)")
     if not (np.isfinite(decay) and decay > 0):
         raise ConfigError(f"internal model decay = {decay!r}; allowed: a rate > 0 1/s")
-    T = shift_response(blocks, sensors, model, sample_time, omegas, direct, plant)
+    zs = np.exp((-decay + 1j * np.asarray(omegas)) * sample_time)
+    T = _joint_reading(blocks, sensors, model, sample_time, zs, plant, bool(direct))
     if np.any(np.abs(T) < 1e-6):
         raise ConfigError("the servo does not move the hub at an internal model "
                           "frequency (|T| < 1e-6): leave that frequency out")
     F, b = resonator_block(omegas, sample_time, integral=False)
-    G = np.zeros(F.shape[0])
-    # F^k (0, Ts) = Ts (sin k wTs, cos k wTs): this G makes the impulse response
-    # -(2 decay / |T|) Ts cos(w t + arg T)
-    g = 2.0 * decay / np.abs(T)
-    G[0::2] = g * np.sin(np.angle(T))
-    G[1::2] = -g * np.cos(np.angle(T))
+    # the pole condition T(z) G (zI - F)^-1 b = 1 at each z_k, real and imaginary parts
+    eye = np.eye(F.shape[0])
+    rows, rhs = [], []
+    for z, t in zip(zs, T, strict=True):
+        v = np.linalg.solve(z * eye - F, b)
+        rows += [v.real, v.imag]
+        rhs += [(1.0 / t).real, (1.0 / t).imag]
+    try:
+        G = np.linalg.solve(np.array(rows), np.array(rhs))
+    except np.linalg.LinAlgError:
+        raise ConfigError("internal model frequencies "
+                          f"{[round(w, 4) for w in omegas]} rad/s: two coincide, the "
+                          "resonators' poles cannot be placed apart") from None
     B_r = np.zeros((F.shape[0], blocks[1].shape[1]))
     B_r[:, j] = b
     return shift_reference(blocks, sensors, F, B_r, G, direct)
