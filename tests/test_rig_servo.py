@@ -36,15 +36,23 @@ def test_clamped_frequencies_are_the_joint_channels_zeros():
 
 
 def test_rules_as_stated(servo):
-    """Harmonics k x 2 pi up to the first clamped frequency (19.79 rad/s: k = 1, 2, 3),
-    decay 5 / t_join = 5 /s, and omega_0 inside [2 omega_cl1, omega_cl2] at the max-min of
-    the least decay over the robustness plants (neighbours 3 % away are no better)."""
+    """S1: the harmonics k x 2 pi whose predicted hub error at the payload range's ends is
+    at least one joint-encoder count (2 pi / 2^20 rad) are those in the internal model:
+    1, 3, 5, 7, 9 Hz; the even ones carry no torque (the half-wave symmetric sine on the
+    odd elastica: below 1e-6 counts, the orbits' numerical floor).  S2: decay 5 / t_join
+    = 5 /s.  S3: omega_0 inside [2 omega_cl1, omega_cl2] at the max-min of the least decay
+    over the robustness plants (neighbours 3 % away are no better)."""
     ctrl, info = servo
     assert ctrl.name == "rig_servo" and ctrl.kf is None
     wcl = clamped_frequencies(MODEL)
+    counts = info["internal_model_error_counts"]
+    counts = {int(k): c for k, c in counts.items()}
+    assert sorted(counts) == list(range(1, int(wcl[1] / (2 * np.pi)) + 1))
+    chosen = [k for k, c in counts.items() if c >= 1.0]
+    assert chosen == [1, 3, 5, 7, 9]
     np.testing.assert_allclose(info["internal_model_harmonics"],
-                               [2 * np.pi * k for k in (1, 2, 3)])
-    assert 3 * 2 * np.pi <= wcl[0] < 4 * 2 * np.pi
+                               [2 * np.pi * k for k in chosen])
+    assert max(counts[k] for k in counts if k % 2 == 0) < 1e-6
     assert info["internal_model_decay_per_s"] == pytest.approx(5.0)
     w0 = info["servo_omega_0"]
     assert 2 * wcl[0] < w0 < wcl[1]
@@ -86,16 +94,17 @@ def test_loop_stable_on_every_robustness_plant(servo):
 
 def test_sine_on_the_full_plant(servo):
     """The elastica plant, rig sensors (seed 0), E(t) on, 5 s: nominal max |e| over
-    [1, 5] s <= 0.002 deg (measured 0.0002), at 0.15 kg <= 0.005 deg (measured 0.0032;
-    the LQG leaves 0.23), peak torque <= 0.5 N m."""
+    [1, 5] s <= 0.002 deg (measured 0.00018), at 0.15 and 0.25 kg <= 0.005 deg (issue
+    12's targets; measured 0.0034 / 0.0016, the LQG leaves 0.23 / 0.34), peak torque
+    <= 0.5 N m."""
     ctrl, _ = servo
     E = fa.Disturbance(20.0, 1.0, entry="acceleration")
-    for mass, bound in ((0.2, 0.002), (0.15, 0.005)):
+    for mass, bound in ((0.2, 0.002), (0.15, 0.005), (0.25, 0.005)):
         pl = fa.FlexiblePlant(fa.ArmModel(P.replace(tip_mass=mass), 2))
         res = fa.simulate(pl, ctrl, 5.0, E)
         assert res.success
         w = res.t >= 1.0
-        assert np.degrees(np.abs(res.error[w])).max() <= bound
+        assert np.degrees(np.abs(res.error[w])).max() <= bound, mass
         assert np.abs(res.tau).max() <= 0.5
 
 

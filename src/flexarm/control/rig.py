@@ -54,13 +54,14 @@ states from the planned ones (the exact reference replaces the quasi-steady valu
 the paper's eqs. 15-16).  The estimated disturbance is not cancelled: rejecting E is
 the sliding-mode law's job.
 
-The servo (``feedback = "servo"``, the sine): a hub servo on the two encoders
+The servo (``feedback = "servo"``, the sine's): a hub servo on the two encoders
 (:mod:`flexarm.control.hub_loop`) on the same feedforward tables, its joint reference
-shifted by a plug-in internal model at the reference's harmonics up to the first clamped
-beam frequency (:mod:`flexarm.control.reference_shift`), each harmonic of the hub error
-decaying at 5 / t_join, its bandwidth the max-min of the loop's least decay over the
-payload and gear-stiffness ends (:func:`_servo_design`).  It does not read the beam and
-does not damp it.
+shifted by a plug-in internal model (:mod:`flexarm.control.reference_shift`) at the
+reference's harmonics where the payload range's ends would leave at least one
+joint-encoder count of hub error, its poles placed at -5 / t_join on the controller's
+model, its bandwidth the max-min of the loop's least decay over the payload and
+gear-stiffness ends (:func:`_servo_design`).  It does not read the beam and does not
+damp it.
 
 Designs are cached in-process per (model, sensors, task, rules, feedback): a sweep keeps
 the controller's nominal model at every point and designs once per worker.
@@ -86,7 +87,7 @@ from .estimation import KalmanFilter, check_observable, estimator_model
 from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
-from .reference_shift import plug_in_resonators
+from .reference_shift import plug_in_resonators, torque_response
 from .references import PlannedReference, Sine
 
 __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
@@ -426,14 +427,45 @@ def _least_decay(blocks, sampled, Ts, sensors):
     return worst
 
 
+def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nominal):
+    """(k, e_k): per harmonic k omega_ref of the sine below the second clamped frequency,
+    the largest hub error (rad) that the payload range's ends would leave at it through
+    the servo ``blocks`` without an internal model: the steady torque of each end's own
+    periodic orbit minus the controller's model's (the feedforward's), at that harmonic,
+    times the loop's torque-to-joint-reading response on the model (``nominal``: its
+    sampled plant)."""
+    sine = Sine(task.amplitude, task.frequency)
+    w_ref = 2.0 * np.pi * task.frequency
+    Ts = rules.sample_time
+    k = np.arange(1, int(np.floor(clamped_frequencies(model)[1] / w_ref)) + 1)
+
+    def orbit_torque(m):
+        mm = model.with_params(tip_mass=m)
+        orbit = ff.periodic_orbit(mm, sine)
+        plan = ff.inverse_dynamics(mm, sine, 1.0 / task.frequency, Ts, z0=orbit.z0,
+                                   torque_limit=None, hold_compensation=False)
+        return plan.t, plan.tau_point
+
+    t, tau0 = orbit_torque(model.params.tip_mass)
+    # one period of samples: the Fourier coefficient of the difference at each harmonic
+    basis = np.exp(-1j * np.outer(k * w_ref, t)) * (2.0 / t.size)
+    S = np.abs(torque_response(blocks, sensors, model, Ts, k * w_ref, plant=nominal))
+    worst = np.zeros(k.size)
+    for m in rules.payload_range:
+        if m != model.params.tip_mass:
+            worst = np.maximum(worst, S * np.abs(basis @ (orbit_torque(m)[1] - tau0)))
+    return k, worst
+
+
 def _servo_design(model, sensors, task: RigTask, rules: RigRules):
     """The hub servo with a plug-in internal model (``feedback = "servo"``), by the rules:
 
     * internal model (sine, ``internal_model``): resonators at the reference's harmonics
-      up to the first clamped frequency of the controller's model (where the beam's
-      reaction, amplified by that mode, is what the feedforward mis-plans off nominal),
-      each harmonic of the hub error decaying at sigma = 5 / t_join: settled to e^-5
-      within the start's join;
+      below the second clamped frequency at which the payload range's ends' steady orbit
+      torque, mis-planned by the nominal feedforward, would leave at least one
+      joint-encoder count of hub error through the servo at 2 omega_cl1
+      (:func:`_harmonic_errors`), their poles placed at -sigma = -5 / t_join on the
+      controller's model: settled to e^-5 within the start's join;
     * omega_0: the value in [2 omega_cl1, omega_cl2] that maximises the least decay rate
       of the loop's oscillatory poles on the robustness plants (the payload range's ends,
       and the gear stiffness at the ends of ``gear_range``, modal damping
@@ -450,10 +482,17 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
     if wcl.size < 2:
         raise DesignError("controller.rig.feedback = 'servo' brackets its bandwidth by the "
                           "first two clamped beam modes: it needs a model with n >= 2 modes")
-    omegas, decay = [], None
+    nominal = analysis.sampled_plant(model, Ts, sensors)
+    omegas, decay, counts = [], None, {}
     if task.kind == "sine" and rules.internal_model:
+        soft = hub_loop_blocks(model, sensors, 2.0 * wcl[0], Ts)
+        ch = sensors.channels[[c.kind for c in sensors.channels].index("joint_encoder")]
+        # the smallest hub error the joint encoder tells from none
+        tol = max(ch.resolution, ch.noise_std, 1e-9)
+        k, err = _harmonic_errors(model, sensors, task, rules, soft, nominal)
         w_ref = 2 * np.pi * task.frequency
-        omegas = [k * w_ref for k in range(1, int(np.floor(wcl[0] / w_ref + 1e-9)) + 1)]
+        omegas = [float(i * w_ref) for i, e in zip(k, err, strict=True) if e >= tol]
+        counts = {str(int(i)): float(e / tol) for i, e in zip(k, err, strict=True)}
         t_join = rules.t_join if rules.t_join is not None else 1.0 / task.frequency
         decay = 5.0 / t_join
     K = model.params.gear_stiffness
@@ -464,7 +503,6 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
     sampled = [analysis.sampled_plant(ArmModel(floor.replace(**e), model.n_modes,
                                                model.nonlinearity), Ts, sensors)
                for e in ends]
-    nominal = analysis.sampled_plant(model, Ts, sensors)
 
     def anti_windup(w0):
         return 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0
@@ -490,6 +528,7 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
             "servo_bracket": [2.0 * float(wcl[0]), float(wcl[1])],
             "clamped_frequencies": [float(w) for w in wcl],
             "internal_model_harmonics": omegas, "internal_model_decay_per_s": decay,
+            "internal_model_error_counts": counts,
             "anti_windup_fraction": anti_windup(w0)}
     return blocks_at(w0), info
 
