@@ -166,13 +166,13 @@ def bench_closed_loop(reps, ref_reps, dur=5.0, ref_dur=0.5):
 
 
 def bench_rig(reps, ref_reps, dur=5.0, ref_dur=0.5):
-    """The rig loop of ``scenarios/rig_sine.toml`` at n = 2 (default plant model, rig
+    """The rig loop of ``scenarios/rig_sine_lqg.toml`` at n = 2 (default plant model, rig
     sensors with noise and quantisation, Kalman filter + LQR + feedforward table as one
     compiled block), against the plain reference: numpy RHS + RK4, the sensors in Python,
     the controller's Python ``step(t, z)``."""
     from flexarm.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "rig_sine.toml")
+    sc = load_scenario(ROOT / "scenarios" / "rig_sine_lqg.toml")
     model, ctrl, sensors = sc.model, sc.controller, sc.sensor
     sc.run()                                      # compile outside the timing
     ours, t_ours = timed(sc.run, reps)
@@ -187,7 +187,7 @@ def bench_rig(reps, ref_reps, dur=5.0, ref_dur=0.5):
     th_o, th_r = ours_y[:, 1], ref_y[:, 1]
     ours_ps, ref_ps = scaled(t_ours, dur), scaled(t_ref, ref_dur)
     return {
-        "case": f"rig loop of scenarios/rig_sine.toml, n = 2, \"{model.nonlinearity}\" "
+        "case": f"rig loop of scenarios/rig_sine_lqg.toml, n = 2, \"{model.nonlinearity}\" "
                 "plant, 4 rig sensors (noise, quantisation), Kalman filter + LQR + "
                 "feedforward table, 2 sin(2 pi t), E = 20 sin t, Ts = 1 ms",
         "nonlinearity": model.nonlinearity, "integrator": sc.integrator.name,

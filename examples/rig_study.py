@@ -1,7 +1,7 @@
 """The rig controller against every target of issue 12 (the numbers of docs/rig.md).
 
-    python examples/rig_study.py [sine] [r2r] [hold] [linear] [compare] [variants] [undamped]
-                                  [servo] [plug_in]
+    python examples/rig_study.py [sine] [sine_servo] [r2r] [hold] [linear] [compare]
+                                  [variants] [undamped] [servo] [plug_in]
                                   [--json FILE]
 
 Default plant "elastica", rig sensors at default resolution and noise (seed 0),
@@ -256,11 +256,15 @@ def plug_in(omega_0=80.0, harmonics=(1, 2, 3), decay=5.0, cases=SINE_CASES,
 
 
 def main(argv):
-    which = [a for a in argv[1:] if not a.startswith("--")] or ["sine", "r2r", "hold",
-                                                               "linear"]
+    which = [a for a in argv[1:] if not a.startswith("--")] or ["sine", "sine_servo", "r2r",
+                                                               "hold", "linear"]
     results = {}
     if "sine" in which:
         results["sine"] = sine()
+    if "sine_servo" in which:
+        # the sine's default feedback (scenarios/rig_sine.toml), and the mid payloads
+        mid = [(f"n2 m{m}", 2, {"tip_mass": m}) for m in (0.175, 0.225)]
+        results["sine_servo"] = sine(feedback="servo", cases=SINE_CASES + mid)
     if "r2r" in which:
         results["r2r"] = rest_to_rest()
     if "hold" in which:

@@ -66,28 +66,26 @@ def test_rig_table_rows_settings_and_figures(quick_reproduce):
                                          "accelerometer"]
     assert st["sensors"]["joint_encoder"]["counts_per_rev"] == 2**20
     assert st["rules"]["torque_limit"] == 1.91 and st["tasks"]["sine"]["kind"] == "sine"
-    assert st["design"]["sine"]["new_design"]["feedback"] == "lqg"
+    assert st["design"]["sine"]["new_design"]["feedback"] == "servo"
+    assert st["design"]["sine"]["rig_lqg"]["feedback"] == "lqg"
+    assert st["design"]["rest_to_rest"]["new_design"]["feedback"] == "lqg"
 
 
-def test_rig_off_nominal_table_holds_the_move_targets_and_says_the_sines_miss(quick_reproduce):
+def test_rig_off_nominal_table_holds_the_move_and_sine_targets(quick_reproduce):
     """The off-nominal table: the move with the closed-loop plan meets 0.02 mm and 0.002
     deg at every plant payload (measured <= 0.009 mm, 0.0004 deg), where the open-loop
-    plan misses at 0.15 kg (0.34 mm); the sine's hub error off nominal is reported as it
-    is (0.23 / 0.34 deg at 0.15 / 0.25 kg in a 5 s run), far above nominal, beside the
-    servo feedback's."""
+    plan misses at 0.15 kg (0.34 mm); the new design's sine (the servo) meets 0.005 deg at
+    every payload (measured <= 0.0034 deg over 5 s), where the LQG's column misses at the
+    ends (0.23 / 0.34 deg) and is reported as it is."""
     out, m = quick_reproduce
     p = m["rig"]["payloads"]
     assert p["tip_mass_kg"] == [0.15, 0.175, 0.2, 0.225, 0.25]
     assert max(p["move_closed_loop_residual_tip_mm"]) <= 0.02
     assert max(p["move_closed_loop_hub_error_deg"]) <= 0.002
     assert p["move_open_loop_residual_tip_mm"][0] > 0.02
-    sine = p["sine_max_abs_error_deg"]
-    assert sine[2] <= 0.002 and min(sine[0], sine[-1]) > 0.005
-    # the servo feedback's column: nominal within target, the ends 30 x below the LQG's
-    # (measured 0.0032 / 0.0072 deg against 0.23 / 0.34 over 5 s)
-    servo = p["sine_servo_max_abs_error_deg"]
-    assert servo[2] <= 0.002
-    assert servo[0] < sine[0] / 30 and servo[-1] < sine[-1] / 30
+    sine, lqg = p["sine_max_abs_error_deg"], p["sine_lqg_max_abs_error_deg"]
+    assert sine[2] <= 0.002 and max(sine) <= 0.005
+    assert lqg[2] <= 0.002 and min(lqg[0], lqg[-1]) > 0.005
     section = (out / "report.md").read_text().split("### Off the nominal payload")[1]
     assert "| 0.15 |" in section and "](rig_payloads.png)" in section
     assert (out / "rig_payloads.png").stat().st_size > 1000

@@ -223,16 +223,23 @@ def test_the_undamped_robust_rule_needs_a_damping_floor():
         RigRules(link_noise="robust_undamped", robust_damping=0.0)
 
 def test_rig_scenarios_meet_the_nominal_targets():
-    """scenarios/rig_sine.toml and rig_rest_to_rest.toml on the nominal n = 2 plant, rig
-    sensors, E(t) on (the done-when targets: sine 0.002 deg over [1, 5] s, 0.05 mm of tip
-    vibration, 0.5 N m, 30 N m/s; rest-to-rest 0.02 mm, 0.002 deg, 30 N m/s; measured
-    0.0008 deg, 0.006 mm, 0.26 N m, 0.85 N m/s and, with the closed-loop plan, 0.0022 mm,
-    0.0003 deg, 0.03 N m/s)."""
+    """scenarios/rig_sine.toml (the servo feedback) and rig_rest_to_rest.toml (the LQG) on
+    the nominal n = 2 plant, rig sensors, E(t) on (the done-when targets: sine 0.002 deg
+    over [1, 5] s, 0.05 mm of tip vibration, 0.5 N m, 30 N m/s; rest-to-rest 0.02 mm,
+    0.002 deg, 30 N m/s; measured 0.00018 deg, 0.0044 mm, 0.26 N m, 0.87 N m/s and, with
+    the closed-loop plan, 0.0022 mm, 0.0003 deg, 0.03 N m/s); rig_sine_lqg.toml, the
+    sine with the LQG, meets the nominal ones too (0.0008 deg, 0.006 mm)."""
     sc = load_scenario(f"{SCEN}/rig_sine.toml")
     m = sc.metrics(sc.run())
     assert m["max_abs_error_deg"] <= 0.002 and m["tip_vibration_mm"] <= 0.05
     assert m["max_abs_torque_Nm"] <= 0.5 and m["torque_tv_per_s"] <= 30
-    assert m["residual_tip_mm"] is None and m["design"]["harmonics"] == [2 * np.pi]
+    assert m["residual_tip_mm"] is None and m["design"]["feedback"] == "servo"
+    np.testing.assert_allclose(m["design"]["internal_model_harmonics"],
+                               [2 * np.pi * k for k in (1, 3, 5, 7, 9)])
+    sc = load_scenario(f"{SCEN}/rig_sine_lqg.toml")
+    m = sc.metrics(sc.run())
+    assert m["max_abs_error_deg"] <= 0.002 and m["tip_vibration_mm"] <= 0.05
+    assert m["design"]["feedback"] == "lqg" and m["design"]["harmonics"] == [2 * np.pi]
     sc = load_scenario(f"{SCEN}/rig_rest_to_rest.toml")
     m = sc.metrics(sc.run())
     assert m["residual_tip_mm"] <= 0.02 and m["hub_error_deg"] <= 0.002

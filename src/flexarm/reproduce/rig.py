@@ -10,8 +10,10 @@ The paper's two tasks, the sine 2 sin(2 pi t) from rest and a 1 rad rest-to-rest
 * the composite on the rig's sensors: the same fuzzy SMC + fast LQR structure on a
   Kalman filter's estimate, with the model-based feedforward (``design_rig``,
   ``feedback="composite"``);
-* the new design, the feedforward with an LQG (``feedback="lqg"``; a move's path planned
-  on the closed loop, ``flexarm.sim.closed_loop_plan.rig_controller``).
+* the feedforward with an LQG on the same estimate (``feedback="lqg"``; a move's path
+  planned on the closed loop, ``flexarm.sim.closed_loop_plan.rig_controller``);
+* the new design: for the sine the feedforward with the hub servo and its plug-in
+  internal model (``feedback="servo"``), for the move the LQG above.
 
 The rig controllers are designed on the nominal model by ``flexarm.control.rig``'s rules
 and measure with ``SensorSet.rig()`` (default resolution and noise, seed 0).  Then the new
@@ -26,7 +28,7 @@ import numpy as np
 
 from ..arm import ArmModel, SensorSet
 from ..control import Quintic, Sine
-from ..control.rig import RigRules, RigTask, design_rig
+from ..control.rig import RigRules, RigTask
 from ..io.plotting import plot_compare
 from ..sim import Disturbance, FlexiblePlant, run_metrics, simulate
 from ..sim.closed_loop_plan import rig_controller
@@ -34,13 +36,18 @@ from .common import PAPER
 from .common import fmt as _fmt
 from .flexible import paper_design_on
 
-__all__ = ["rig_section", "RIG_ROWS", "R2R_DURATION"]
+__all__ = ["rig_section", "RIG_ROWS", "NEW_FEEDBACK", "R2R_DURATION"]
 
 #: the table's rows: key, label, what the controller reads
 RIG_ROWS = (("paper_design", "paper design (fuzzy SMC + LQR)", "state (ideal)"),
             ("retuned_composite", "re-tuned composite (`design_flexible`)", "state (ideal)"),
             ("rig_composite", "composite with estimator and feedforward", "rig sensors"),
-            ("new_design", "new design: feedforward + LQG", "rig sensors"))
+            ("rig_lqg", "feedforward + LQG", "rig sensors"),
+            ("new_design", "new design: feedforward + hub servo with internal model (sine), "
+             "+ LQG (move)", "rig sensors"))
+
+#: the new design's feedback per task
+NEW_FEEDBACK = {"sine": "servo", "rest_to_rest": "lqg"}
 
 #: rest-to-rest run length, s: the move (1 s), then the residual window from 1.5 s
 R2R_DURATION = 3.5
@@ -95,25 +102,28 @@ _TASK_FIELDS = {"sine": ("kind", "duration", "amplitude", "frequency"),
 
 
 def _rig_runs(model, sensors, task, rules, dist, kind):
-    """The two rig designs on one task: {key: (result, metrics row, info, controller)}."""
+    """The rig designs on one task: {key: (result, metrics row, info, controller)}; the
+    new design is the LQG's own run where its feedback is the LQG."""
     out = {}
-    for key, feedback in (("rig_composite", "composite"), ("new_design", "lqg")):
+    feedbacks = {"rig_composite": "composite", "rig_lqg": "lqg"}
+    if NEW_FEEDBACK[kind] != "lqg":
+        feedbacks["new_design"] = NEW_FEEDBACK[kind]
+    for key, feedback in feedbacks.items():
         ctrl, info = rig_controller(model, sensors, task, rules, feedback)
         res = simulate(FlexiblePlant(model), ctrl, task.duration, dist)
         m = run_metrics(res, 1.0, ctrl.reference, with_tip_vibration=kind == "sine")
         out[key] = (res, _row(m, kind, "rig sensors"), info, ctrl)
+    out.setdefault("new_design", out["rig_lqg"])
     return out
 
 
-def _payload_runs(model, sensors, tasks, rules, dist, new):
-    """The new design (``new``: its sine and move controllers), its model kept at the
-    nominal payload, on plants of each of :data:`PAYLOADS`: the sine's hub error (and the
-    servo feedback's, ``feedback="servo"``), and the move's residual tip and hub error
-    with the closed-loop plan (the default) and the open-loop one.
-    {key: [value per payload]}."""
+def _payload_runs(model, sensors, tasks, rules, new, lqg_sine, dist):
+    """The new design (``new``: its sine and move controllers) and the LQG's sine
+    (``lqg_sine``), their model kept at the nominal payload, on plants of each of
+    :data:`PAYLOADS`: the sine's hub error, and the move's residual tip and hub error with
+    the closed-loop plan (the default) and the open-loop one.  {key: [value per payload]}."""
     move = tasks["rest_to_rest"]
-    ctrls = {"sine": new["sine"],
-             "sine_servo": design_rig(model, sensors, tasks["sine"], rules, "servo")[0],
+    ctrls = {"sine": new["sine"], "sine_lqg": lqg_sine,
              "move_closed_loop": new["rest_to_rest"],
              "move_open_loop": rig_controller(model, sensors, move, rules,
                                               plan="open_loop")[0]}
@@ -169,14 +179,22 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
         for kind in rows:
             rows[kind]["retuned_composite"] = {"status": "no_stable_R", "reads": "state (ideal)"}
     # the two designs on the rig's sensors
+    lqg_sine = None
     for kind, task in tasks.items():
         rr = _rig_runs(model, sensors, task, rules, dist, kind)
         new_ctrls[kind] = rr["new_design"][3]
+        if kind == "sine":
+            lqg_sine = rr["rig_lqg"][3]
         for key, (res, row, info, _) in rr.items():
             rows[kind][key] = row
             design_info.setdefault(kind, {})[key] = _toml_safe(info)
-            label = "composite, estimator + feedforward" if key == "rig_composite" \
-                else "new design (LQG)"
+            if key == "new_design" and rr["new_design"] is rr["rig_lqg"]:
+                continue      # the same run: drawn once
+            label = {"rig_composite": "composite, estimator + feedforward",
+                     "rig_lqg": "feedforward + LQG",
+                     "new_design": f"new design ({NEW_FEEDBACK[kind]})"}[key]
+            if key == "rig_lqg" and NEW_FEEDBACK[kind] == "lqg":
+                label = "new design (LQG)"
             curves[kind].append((label, res))
             # candidates for the section's animations (the best run of each task is drawn)
             score = row.get("max_abs_error_deg" if kind == "sine" else "residual_tip_mm")
@@ -184,7 +202,7 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
             cond = ", with E(t)" if kind == "rest_to_rest" else ""
             runs.setdefault(kind, []).append((f"{label}, rig sensors{cond}", res, score))
 
-    payloads = _payload_runs(model, sensors, tasks, rules, dist, new_ctrls)
+    payloads = _payload_runs(model, sensors, tasks, rules, new_ctrls, lqg_sine, dist)
 
     new = {k: rows[k]["new_design"] for k in rows}
     metrics["rig"] = {
@@ -296,19 +314,22 @@ def _report(lines, rows, model, tasks, payloads):
         "", "### Off the nominal payload", "",
         "The new design keeps its 0.2 kg model; only the plant's payload changes (issue "
         "12's targets there: sine max abs e <= 0.005 deg; move residual tip <= 0.02 mm and "
-        "hub error <= 0.002 deg). The sine's miss is a forced third harmonic near a "
-        "zero of the torque-to-hub channel. The LQG does not remove it because it feeds "
-        "back the beam's estimated states. The servo feedback (`feedback = \"servo\"`: a "
-        "hub servo on the two encoders with a plug-in internal model at the sine's "
-        "harmonics) removes most of it, but does not damp the beam: its clamped modes "
-        "ring at about their structural damping (`docs/rig.md`, 'The servo feedback').",
-        "", "| plant tip mass [kg] | sine, LQG: max abs e [deg] | sine, servo: max abs e "
-        "[deg] | move, closed-loop plan: residual tip [mm] | hub error [deg] | move, "
-        "open-loop plan: residual tip [mm] | hub error [deg] |",
+        "hub error <= 0.002 deg). On the sine the LQG misses them: off nominal the beam's "
+        "steady reaction on the hub differs from the model's at the sine's odd harmonics, "
+        "most at 3 Hz, next to a zero of the torque-to-hub channel, and the LQG, which "
+        "feeds back the beam's estimated states, pulls the off-nominal beam toward its "
+        "model's orbit. The new design's servo reads the two encoders only, and its "
+        "internal model holds every harmonic at which the payload range's ends would leave "
+        "a joint-encoder count of hub error (1, 3, 5, 7 and 9 Hz). It does not damp the "
+        "beam: its clamped modes ring at about their structural damping (`docs/rig.md`, "
+        "'The servo feedback').",
+        "", "| plant tip mass [kg] | sine, new design (servo): max abs e [deg] | sine, "
+        "LQG: max abs e [deg] | move, closed-loop plan: residual tip [mm] | hub error [deg] "
+        "| move, open-loop plan: residual tip [mm] | hub error [deg] |",
         "|---|---|---|---|---|---|---|"]
     for i, mass in enumerate(payloads["tip_mass_kg"]):
         lines.append(f"| {mass:g} | {_fmt(payloads['sine_max_abs_error_deg'][i])} | "
-                     f"{_fmt(payloads['sine_servo_max_abs_error_deg'][i])} | "
+                     f"{_fmt(payloads['sine_lqg_max_abs_error_deg'][i])} | "
                      f"{_fmt(payloads['move_closed_loop_residual_tip_mm'][i])} | "
                      f"{_fmt(payloads['move_closed_loop_hub_error_deg'][i])} | "
                      f"{_fmt(payloads['move_open_loop_residual_tip_mm'][i])} | "
