@@ -82,6 +82,20 @@ def test_resonators_poles_are_placed(direct):
         assert (np.abs(z).max() < 1.0) == (direct or omegas is HARMONICS)
 
 
+def test_placement_is_the_averaged_rule_for_a_small_decay():
+    """One resonator, decay 0.05 /s: the placed gains are the averaged rule's
+    2 sigma / |T| (sin arg T, -cos arg T) to 0.2 % of their size (first order in sigma;
+    at 0.5 /s they differ by 4 %)."""
+    w = 2 * np.pi
+    (T,) = shift_response(SERVO, RIG, MODEL, TS, [w])
+    for sigma, tol in ((0.05, 2e-3), (0.5, 5e-2)):
+        A2 = plug_in_resonators(SERVO, RIG, MODEL, TS, [w], sigma)[0]
+        G = -A2[0, 3:5] / SERVO[1][0, 1]      # A2[:nc, nc:] = -outer(B[:, j], G)
+        g = 2 * sigma / abs(T)
+        averaged = np.array([g * np.sin(np.angle(T)), -g * np.cos(np.angle(T))])
+        assert np.abs(G - averaged).max() < tol * np.abs(averaged).max()
+
+
 def test_torque_response_is_the_loops_steady_response():
     """torque_response against a time-domain run of the same sampled loop driven by a
     sinusoidal torque at the motor: the joint reading's steady amplitude and phase, to

@@ -119,3 +119,7 @@ def test_errors_name_the_setting():
         design_rig(MODEL, RIG, RigTask.rest_to_rest(), feedback="servo")
     with pytest.raises(ConfigError, match="gear_range"):
         RigRules(gear_range=(1.2, 1.5))
+    # S1 needs the orbit at each end of the payload range: none next to the internal
+    # resonance (0.2425-0.246 kg)
+    with pytest.raises(DesignError, match="at 0.244 kg there is none .controller.rig.payload"):
+        design_rig(MODEL, RIG, TASK, RigRules(payload_range=(0.15, 0.244)), "servo")

@@ -29,7 +29,7 @@ That condition is linear in :math:`G`: asked at the m points
 entries of :math:`G`, and their solution places the resonators' poles at
 :math:`-\sigma \pm j\omega_k` on the model, whatever their spacing (the servo's own poles
 and the beam's move, and are checked apart).  For a single resonator with :math:`\sigma`
-small against the frequencies' spacing it is the averaged rule
+small it is, to first order in :math:`\sigma`, the averaged rule
 :math:`\rho(t) = -(2\sigma/|T_k|)\cos(\omega_k t + \arg T_k)\,T_s`, the phasor of the
 error at :math:`\omega_k` obeying :math:`\dot c = -\sigma c`; with several resonators at
 :math:`\sigma = 5` /s, 6 rad/s apart, the averaged rule leaves poles decaying at 0.6 /s,

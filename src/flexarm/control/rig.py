@@ -253,6 +253,14 @@ def with_coefficients(path, coefficients):
     return ff.PiecewisePath(path.breaks, pieces, label=path.label)
 
 
+@functools.lru_cache(maxsize=32)
+def _orbit(params, n_modes, nonlinearity, amplitude, frequency):
+    """The beam's periodic orbit under the sine on a model (cached: the plan and the
+    servo's harmonic rule both need the nominal one)."""
+    return ff.periodic_orbit(ArmModel(params, n_modes, nonlinearity),
+                             Sine(amplitude, frequency))
+
+
 @functools.lru_cache(maxsize=16)
 def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
     """The feedforward plan of a task on the controller's model (cached)."""
@@ -268,7 +276,7 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
             # not as the resonance of the beam it would excite
             ff.inverse_dynamics(model, sine, 1.0 / task.frequency, Ts, torque_limit=limit,
                                 margin=margin)
-        orbit = ff.periodic_orbit(model, sine)
+        orbit = _orbit(params, n_modes, nonlinearity, task.amplitude, task.frequency)
         plan = ff.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
         models = [model]
     else:
@@ -441,13 +449,21 @@ def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nom
 
     def orbit_torque(m):
         mm = model.with_params(tip_mass=m)
-        orbit = ff.periodic_orbit(mm, sine)
+        try:
+            orbit = _orbit(mm.params, mm.n_modes, mm.nonlinearity, task.amplitude,
+                           task.frequency)
+        except DesignError as e:
+            raise DesignError("controller.rig.feedback = 'servo' chooses its harmonics on "
+                              f"the orbits at the payload range's ends, and at {m:g} kg "
+                              "there is none (controller.rig.payload_min / payload_max; "
+                              f"an internal resonance?): {e}") from None
         plan = ff.inverse_dynamics(mm, sine, 1.0 / task.frequency, Ts, z0=orbit.z0,
                                    torque_limit=None, hold_compensation=False)
         return plan.t, plan.tau_point
 
     t, tau0 = orbit_torque(model.params.tip_mass)
-    # one period of samples: the Fourier coefficient of the difference at each harmonic
+    # one period of samples (to the nearest sample: the difference of two orbits' torques
+    # leaks little): the Fourier coefficient of the difference at each harmonic
     basis = np.exp(-1j * np.outer(k * w_ref, t)) * (2.0 / t.size)
     S = np.abs(torque_response(blocks, sensors, model, Ts, k * w_ref, plant=nominal))
     worst = np.zeros(k.size)
