@@ -4,13 +4,18 @@ import numpy as np
 import pytest
 
 import flexarm as fa
+from flexarm.arm import SensorSet
 from flexarm.control import kernel as ck
 from flexarm.control.analysis import (
+    block_closed_loop,
+    block_torque_response,
     controller_gain,
     controller_linearization,
     pole_summary,
     sampled_closed_loop,
+    sampled_plant,
 )
+from flexarm.control.hub_loop import hub_loop_blocks
 
 
 @pytest.fixture(scope="module")
@@ -108,3 +113,30 @@ def test_raw_ds_destabilises_the_flexible_composite_and_the_filter_cures_it():
     filt = fa.Composite(fa.FuzzySMC.design(m, None, ds_filter=d.ds_filter, **kw), fast)
     assert np.abs(sampled_closed_loop(m, raw)[1]).max() > 1.5
     assert np.abs(sampled_closed_loop(m, filt)[1]).max() < 1.0
+
+
+def test_torque_response_is_the_loops_steady_response():
+    """block_torque_response against a time-domain run of the same sampled loop driven by a
+    sinusoidal torque at the motor: the joint reading's steady amplitude and phase, to
+    1e-6 relative (an independent route: iteration, not the resolvent).  The beam has
+    modal damping 0.05 here, so that the run's start has died out (TABLE I's clamped mode
+    would ring for minutes)."""
+    rig, ts = SensorSet.rig(), 1e-3
+    model = fa.ArmModel(fa.TABLE_I.replace(modal_damping=0.05), 2)
+    servo = hub_loop_blocks(model, rig, 80.0, ts)
+    plant = sampled_plant(model, ts, rig)
+    Acl, _, n = block_closed_loop(servo, ts, rig, model, plant)
+    _, Pg, Cp = plant
+    w = 3 * 2 * np.pi
+    (H,) = block_torque_response(servo, ts, rig, model, [w], 1, plant)
+    x = np.zeros(Acl.shape[0])
+    b = np.zeros(Acl.shape[0])
+    b[:n] = Pg[:, 0]
+    N = 20000
+    y = np.empty(N)
+    for k in range(N):
+        y[k] = Cp[1] @ x[:n]
+        x = Acl @ x + b * np.cos(w * k * ts)
+    tail = np.arange(N - 1000, N)   # the last second, 3 whole periods
+    c = 2.0 / tail.size * (y[tail] @ np.exp(-1j * w * tail * ts))
+    assert c == pytest.approx(H, rel=1e-6)

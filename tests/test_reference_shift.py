@@ -15,7 +15,6 @@ from flexarm.control.reference_shift import (
     plug_in_resonators,
     shift_reference,
     shift_response,
-    torque_response,
 )
 from flexarm.errors import ConfigError
 
@@ -94,31 +93,6 @@ def test_placement_is_the_averaged_rule_for_a_small_decay():
         g = 2 * sigma / abs(T)
         averaged = np.array([g * np.sin(np.angle(T)), -g * np.cos(np.angle(T))])
         assert np.abs(G - averaged).max() < tol * np.abs(averaged).max()
-
-
-def test_torque_response_is_the_loops_steady_response():
-    """torque_response against a time-domain run of the same sampled loop driven by a
-    sinusoidal torque at the motor: the joint reading's steady amplitude and phase, to
-    1e-6 relative (an independent route: iteration, not the resolvent).  The beam has
-    modal damping 0.05 here, so that the run's start has died out (TABLE I's clamped mode
-    would ring for minutes)."""
-    model = fa.ArmModel(P.replace(modal_damping=0.05), 2)
-    plant = analysis.sampled_plant(model, TS, RIG)
-    Acl, _, n = analysis.block_closed_loop(SERVO, TS, RIG, model, plant)
-    _, Pg, Cp = plant
-    w = 3 * 2 * np.pi
-    (H,) = torque_response(SERVO, RIG, model, TS, [w], plant=plant)
-    x = np.zeros(Acl.shape[0])
-    b = np.zeros(Acl.shape[0])
-    b[:n] = Pg[:, 0]
-    N = 20000
-    y = np.empty(N)
-    for k in range(N):
-        y[k] = Cp[1] @ x[:n]
-        x = Acl @ x + b * np.cos(w * k * TS)
-    tail = np.arange(N - 1000, N)   # the last second, 3 whole periods
-    c = 2.0 / tail.size * (y[tail] @ np.exp(-1j * w * tail * TS))
-    assert c == pytest.approx(H, rel=1e-6)
 
 
 def test_internal_model_rejects_a_torque_at_its_frequencies():

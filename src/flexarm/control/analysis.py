@@ -31,7 +31,7 @@ from . import kernel as ck
 
 __all__ = ["controller_gain", "controller_linearization", "sampled_closed_loop",
            "pole_summary", "zoh_plant", "measured_closed_loop", "block_closed_loop",
-           "sampled_plant", "controller_response",
+           "sampled_plant", "block_response", "block_torque_response", "controller_response",
            "spillover", "noise_budget", "disturbance_response"]
 
 
@@ -218,6 +218,33 @@ def block_closed_loop(blocks, sample_time, sensors, plant_model: ArmModel | None
     Acl[n:n + nc, n:n + nc] = A
     Acl[n:n + nc] += np.outer(Bw, v[0])
     return Acl, np.linalg.eigvals(Acl), n
+
+
+def block_response(blocks, sample_time, sensors, plant, zs, b_plant, b_block,
+                   channel: int) -> np.ndarray:
+    """c (z I - Acl)^-1 b at each z of ``zs`` on :func:`block_closed_loop`'s loop
+    (``plant``: its :func:`sampled_plant`): measurement channel ``channel``'s reading for
+    an input entering the plant's state as ``b_plant`` and the block's as ``b_block``."""
+    Acl, _, n = block_closed_loop(blocks, sample_time, sensors, None, plant)
+    nc = blocks[0].shape[0]
+    b = np.zeros(Acl.shape[0], dtype=complex)
+    b[:n] = b_plant
+    b[n:n + nc] = b_block
+    c = plant[2][channel]
+    eye = np.eye(Acl.shape[0])
+    return np.array([c @ np.linalg.solve(z * eye - Acl, b)[:n] for z in zs])
+
+
+def block_torque_response(blocks, sample_time, sensors, plant_model: ArmModel | None,
+                          omegas, channel: int, plant=None) -> np.ndarray:
+    """A torque added at the motor, which the block does not know of, to measurement
+    channel ``channel``'s reading (per N m, complex, per omega in rad/s) on the block's
+    loop: what a feedforward torque mis-planned by that much leaves in the reading."""
+    if plant is None:
+        plant = sampled_plant(plant_model, sample_time, sensors)
+    zs = np.exp(1j * np.asarray(omegas, float) * sample_time)
+    return block_response(blocks, sample_time, sensors, plant, zs, plant[1][:, 0], 0.0,
+                          channel)
 
 
 def controller_response(controller, omegas) -> np.ndarray:

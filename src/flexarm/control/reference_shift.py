@@ -56,7 +56,7 @@ from ..errors import ConfigError
 from . import analysis
 from .lqg import resonator_block
 
-__all__ = ["shift_reference", "shift_response", "torque_response", "plug_in_resonators",
+__all__ = ["shift_reference", "shift_response", "plug_in_resonators",
            "integral_force_feedback"]
 
 
@@ -94,30 +94,21 @@ def shift_reference(blocks, sensors, F, B_r, G, direct: bool = True):
     return (A2, np.vstack([B, B_r]), np.concatenate([Bw, np.zeros(nr)]), C2, D.copy())
 
 
-def _joint_reading(blocks, sensors, model, sample_time, zs, plant, direct=None):
-    """C_j (z I - Acl)^-1 b at each z of ``zs``, the joint encoder's reading on the sampled
-    loop of ``blocks`` around ``model`` (``plant``: its sampled plant, or None), for a
-    shift of the joint reference (``direct`` as in :func:`shift_reference`), or, with
-    ``direct=None``, for a torque added at the motor that the block does not know of."""
+def _shift_at(blocks, sensors, model, sample_time, zs, direct, plant):
+    """T(z) at each z of ``zs``: a shift of the joint reference to the joint encoder's
+    reading on the sampled loop of ``blocks`` around ``model`` (``plant``: its sampled
+    plant, or None); ``direct`` as in :func:`shift_reference`."""
     if int(sensors.delay):
-        raise ConfigError("a servo loop response with sensors.delay = 1 is not supported; "
-                          "allowed: 0")
+        raise ConfigError("a reference shift's loop response with sensors.delay = 1 is not "
+                          "supported; allowed: 0")
     A, B, Bw, C, D = blocks
     j = _channel(sensors, "joint_encoder", "a reference shift")
     if plant is None:
         plant = analysis.sampled_plant(model, sample_time, sensors)
-    Acl, _, n = analysis.block_closed_loop(blocks, sample_time, sensors, model, plant)
-    _, Pg, Cp = plant
-    b = np.zeros(Acl.shape[0])
-    if direct is None:
-        b[:n] = Pg[:, 0]
-    else:
-        # a shift +rho of the reference is -rho on the block's joint input
-        dj = D[0, j] if direct else 0.0
-        b[:n] = -Pg[:, 0] * dj
-        b[n:] = -B[:, j] - Bw * dj
-    eye = np.eye(Acl.shape[0])
-    return np.array([Cp[j] @ np.linalg.solve(z * eye - Acl, b)[:n] for z in zs])
+    # a shift +rho of the reference is -rho on the block's joint input
+    dj = D[0, j] if direct else 0.0
+    return analysis.block_response(blocks, sample_time, sensors, plant, zs,
+                                   -plant[1][:, 0] * dj, -B[:, j] - Bw * dj, j)
 
 
 def shift_response(blocks, sensors, model, sample_time: float, omegas,
@@ -129,16 +120,7 @@ def shift_response(blocks, sensors, model, sample_time: float, omegas,
 
     1 means the hub follows the shift exactly."""
     zs = np.exp(1j * np.asarray(omegas, float) * sample_time)
-    return _joint_reading(blocks, sensors, model, sample_time, zs, plant, bool(direct))
-
-
-def torque_response(blocks, sensors, model, sample_time: float, omegas,
-                    plant=None) -> np.ndarray:
-    """A torque added at the motor, unknown to the block, to the joint encoder's reading
-    (rad per N m, complex, per omega) on the sampled loop of ``blocks`` around ``model``:
-    the hub error a feedforward torque mis-planned by that much leaves."""
-    zs = np.exp(1j * np.asarray(omegas, float) * sample_time)
-    return _joint_reading(blocks, sensors, model, sample_time, zs, plant)
+    return _shift_at(blocks, sensors, model, sample_time, zs, direct, plant)
 
 
 def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
@@ -157,7 +139,7 @@ def plug_in_resonators(blocks, sensors, model, sample_time: float, omegas,
     if not (np.isfinite(decay) and decay > 0):
         raise ConfigError(f"internal model decay = {decay!r}; allowed: a rate > 0 1/s")
     zs = np.exp((-decay + 1j * np.asarray(omegas)) * sample_time)
-    T = _joint_reading(blocks, sensors, model, sample_time, zs, plant, bool(direct))
+    T = _shift_at(blocks, sensors, model, sample_time, zs, direct, plant)
     if np.any(np.abs(T) < 1e-6):
         raise ConfigError("the servo does not move the hub at an internal model "
                           "frequency (|T| < 1e-6): leave that frequency out")

@@ -87,7 +87,7 @@ from .estimation import KalmanFilter, check_observable, estimator_model
 from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
-from .reference_shift import plug_in_resonators, torque_response
+from .reference_shift import plug_in_resonators
 from .references import PlannedReference, Sine
 
 __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
@@ -435,8 +435,9 @@ def _least_decay(blocks, sampled, Ts, sensors):
     return worst
 
 
-def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nominal):
-    """(k, e_k): per harmonic k omega_ref of the sine below the second clamped frequency,
+def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nominal,
+                     omega_top):
+    """(k, e_k): per harmonic k omega_ref of the sine below ``omega_top`` (rad/s),
     the largest hub error (rad) that the payload range's ends would leave at it through
     the servo ``blocks`` without an internal model: the steady torque of each end's own
     periodic orbit minus the controller's model's (the feedforward's), at that harmonic,
@@ -445,7 +446,7 @@ def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nom
     sine = Sine(task.amplitude, task.frequency)
     w_ref = 2.0 * np.pi * task.frequency
     Ts = rules.sample_time
-    k = np.arange(1, int(np.floor(clamped_frequencies(model)[1] / w_ref)) + 1)
+    k = np.arange(1, int(np.floor(omega_top / w_ref)) + 1)
 
     def orbit_torque(m):
         mm = model.with_params(tip_mass=m)
@@ -465,7 +466,8 @@ def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nom
     # one period of samples (to the nearest sample: the difference of two orbits' torques
     # leaks little): the Fourier coefficient of the difference at each harmonic
     basis = np.exp(-1j * np.outer(k * w_ref, t)) * (2.0 / t.size)
-    S = np.abs(torque_response(blocks, sensors, model, Ts, k * w_ref, plant=nominal))
+    S = np.abs(analysis.block_torque_response(blocks, Ts, sensors, model, k * w_ref,
+                                              _hub_channel(sensors), nominal))
     worst = np.zeros(k.size)
     for m in rules.payload_range:
         if m != model.params.tip_mass:
@@ -502,23 +504,22 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
     omegas, decay, counts = [], None, {}
     if task.kind == "sine" and rules.internal_model:
         soft = hub_loop_blocks(model, sensors, 2.0 * wcl[0], Ts)
-        ch = sensors.channels[[c.kind for c in sensors.channels].index("joint_encoder")]
+        ch = sensors.channels[_hub_channel(sensors)]
         # the smallest hub error the joint encoder tells from none
         tol = max(ch.resolution, ch.noise_std, 1e-9)
-        k, err = _harmonic_errors(model, sensors, task, rules, soft, nominal)
+        k, err = _harmonic_errors(model, sensors, task, rules, soft, nominal, wcl[1])
         w_ref = 2 * np.pi * task.frequency
         omegas = [float(i * w_ref) for i, e in zip(k, err, strict=True) if e >= tol]
         counts = {str(int(i)): float(e / tol) for i, e in zip(k, err, strict=True)}
         t_join = rules.t_join if rules.t_join is not None else 1.0 / task.frequency
         decay = 5.0 / t_join
     K = model.params.gear_stiffness
-    floor = model.params.replace(modal_damping=max(rules.robust_damping, 0.0))
     ends = ([{"tip_mass": m} for m in rules.payload_range]
             + [{"gear_stiffness": g * K} for g in rules.gear_range])
     # sampled once: the search below closes the loop on them some sixty times
-    sampled = [analysis.sampled_plant(ArmModel(floor.replace(**e), model.n_modes,
-                                               model.nonlinearity), Ts, sensors)
-               for e in ends]
+    damping = max(rules.robust_damping, 0.0)
+    sampled = [analysis.sampled_plant(model.with_params(modal_damping=damping, **e), Ts,
+                                      sensors) for e in ends]
 
     def anti_windup(w0):
         return 1.0 - math.exp(-w0 * Ts) if rules.anti_windup else 0.0

@@ -117,11 +117,12 @@ def _rig_runs(model, sensors, task, rules, dist, kind):
     return out
 
 
-def _payload_runs(model, sensors, tasks, rules, new, lqg_sine, dist):
+def _payload_runs(model, sensors, tasks, rules, new, lqg_sine, dist, nominal):
     """The new design (``new``: its sine and move controllers) and the LQG's sine
     (``lqg_sine``), their model kept at the nominal payload, on plants of each of
     :data:`PAYLOADS`: the sine's hub error, and the move's residual tip and hub error with
-    the closed-loop plan (the default) and the open-loop one.  {key: [value per payload]}."""
+    the closed-loop plan (the default) and the open-loop one.  {key: [value per payload]}.
+    ``nominal``: the metrics rows already run on the nominal plant, per key, reused."""
     move = tasks["rest_to_rest"]
     ctrls = {"sine": new["sine"], "sine_lqg": lqg_sine,
              "move_closed_loop": new["rest_to_rest"],
@@ -133,7 +134,11 @@ def _payload_runs(model, sensors, tasks, rules, new, lqg_sine, dist):
         for key, ctrl in ctrls.items():
             sine_run = key.startswith("sine")
             task = tasks["sine"] if sine_run else move
-            m = run_metrics(simulate(plant, ctrl, task.duration, dist), 1.0, ctrl.reference)
+            if mass == model.params.tip_mass and key in nominal:
+                m = nominal[key]
+            else:
+                m = run_metrics(simulate(plant, ctrl, task.duration, dist), 1.0,
+                                ctrl.reference)
             names = ("max_abs_error_deg",) if sine_run else ("residual_tip_mm",
                                                               "hub_error_deg")
             for name in names:
@@ -185,16 +190,16 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
         new_ctrls[kind] = rr["new_design"][3]
         if kind == "sine":
             lqg_sine = rr["rig_lqg"][3]
+        lqg_new = NEW_FEEDBACK[kind] == "lqg"
+        labels = {"rig_composite": "composite, estimator + feedforward",
+                  "rig_lqg": "new design (LQG)" if lqg_new else "feedforward + LQG",
+                  "new_design": f"new design ({NEW_FEEDBACK[kind]})"}
         for key, (res, row, info, _) in rr.items():
             rows[kind][key] = row
             design_info.setdefault(kind, {})[key] = _toml_safe(info)
-            if key == "new_design" and rr["new_design"] is rr["rig_lqg"]:
-                continue      # the same run: drawn once
-            label = {"rig_composite": "composite, estimator + feedforward",
-                     "rig_lqg": "feedforward + LQG",
-                     "new_design": f"new design ({NEW_FEEDBACK[kind]})"}[key]
-            if key == "rig_lqg" and NEW_FEEDBACK[kind] == "lqg":
-                label = "new design (LQG)"
+            if key == "new_design" and NEW_FEEDBACK[kind] == "lqg":
+                continue      # the LQG's own run: drawn once, under that name
+            label = labels[key]
             curves[kind].append((label, res))
             # candidates for the section's animations (the best run of each task is drawn)
             score = row.get("max_abs_error_deg" if kind == "sine" else "residual_tip_mm")
@@ -202,7 +207,10 @@ def rig_section(out, dur, lines, metrics, settings, runs, d):
             cond = ", with E(t)" if kind == "rest_to_rest" else ""
             runs.setdefault(kind, []).append((f"{label}, rig sensors{cond}", res, score))
 
-    payloads = _payload_runs(model, sensors, tasks, rules, new_ctrls, lqg_sine, dist)
+    nominal = {"sine": rows["sine"]["new_design"], "sine_lqg": rows["sine"]["rig_lqg"],
+               "move_closed_loop": rows["rest_to_rest"]["new_design"]}
+    payloads = _payload_runs(model, sensors, tasks, rules, new_ctrls, lqg_sine, dist,
+                             nominal)
 
     new = {k: rows[k]["new_design"] for k in rows}
     metrics["rig"] = {
