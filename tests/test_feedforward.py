@@ -8,6 +8,7 @@ from scipy.interpolate import CubicSpline
 
 import flexarm as fa
 from flexarm.control import feedforward as ff
+from flexarm.control import transition as tr
 
 P = fa.TABLE_I
 SINE = fa.Sine(2.0, 1.0)
@@ -21,7 +22,7 @@ def model():
 @pytest.fixture(scope="module")
 def sine_plan(model):
     orbit = ff.periodic_orbit(model, SINE)
-    plan = ff.start_from_rest([model], SINE, orbits=[orbit])
+    plan = tr.start_from_rest([model], SINE, orbits=[orbit])
     return orbit, plan, ff.inverse_dynamics(model, plan.path, 5.0, 1e-3)
 
 
@@ -81,14 +82,16 @@ def test_continuous_feedforward_makes_the_hub_follow_the_path(model, sine_plan):
 
 def test_held_table_on_the_nominal_plant(model, sine_plan):
     """The 1 ms table (hold averages, hold-compensated) open loop through flexarm's loop:
-    hub within 3e-5 deg of the sine over [1, 5] s (measured 1.5e-5 deg; a point sample
+    hub within 6e-5 deg of the sine over [1, 5] s (measured 3.7e-5 deg: the start's
+    hold error leaves the beam a little off its orbit, and the undamped beam keeps that
+    ring; 1.5e-5 with the modal start before the spline planner; a point sample
     leaves 0.36 deg), beam within 1e-6 of the reference state; peak 0.2126 N m on the
     default "elastica" model."""
     orbit, plan, tab = sine_plan
     res = fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop(tab.t, tab.tau, model), 5.0)
     w = res.t >= 1.0
     err = np.degrees(np.abs(res.theta_J - SINE(res.t)[0])[w]).max()
-    assert err < 3e-5
+    assert err < 6e-5
     k = np.arange(1000, 5000)
     assert np.abs(res.y[k, 2:4] - tab.x[k, 2:4]).max() < 1e-6
     assert tab.info["peak_torque_Nm"] == pytest.approx(0.2126, abs=1e-4)   # "stiffened": 0.2132
@@ -101,7 +104,7 @@ def test_orbit_closes_and_the_start_lands_on_it(model, sine_plan):
     assert np.abs(run.z[-1] - orbit.z0).max() < 1e-10 * np.abs(orbit.z0).max()
     # undamped: the Floquet multipliers on the unit circle (to the integrator's 1e-4)
     assert np.allclose(np.abs(orbit.multipliers), 1.0, atol=1e-4)
-    assert plan.residual_tip[0] < ff.PLAN_TOLERANCE
+    assert plan.residual_tip[0] < tr.PLAN_TOLERANCE
     # C^4 at the junction (t = 1 s), and the exact sine after it
     left, right = plan.path.pieces[1], plan.path.pieces[2]
     a, b = left.jet(1.0, 5)[:, 0], right.jet(1.0, 5)[:, 0]
@@ -117,25 +120,6 @@ def test_orbit_closes_and_the_start_lands_on_it(model, sine_plan):
     assert np.abs(z_ref - orbit.z0).max() < 1e-5 * np.abs(orbit.z0).max()
 
 
-def test_rest_to_rest_plan_is_robust_over_the_payload_range(model):
-    """Planned on the 5 Chebyshev payloads of 0.15-0.25 kg, the move leaves at most
-    0.01 mm of free tip vibration at any payload of the range when the hub follows it
-    (measured 0.0075 mm at 0.15 kg), and none at the design payloads."""
-    pay = ff.chebyshev_payloads(0.15, 0.25, 5)
-    models = [model.with_params(tip_mass=float(m)) for m in pay]
-    plan = ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
-    assert max(plan.residual_tip) < ff.PLAN_TOLERANCE
-    worst = 0.0
-    for m in np.linspace(0.15, 0.25, 11):
-        mm = model.with_params(tip_mass=float(m))
-        z = ff.HubDrivenBeam(mm).run(plan.path, 0.0, 1.0, np.zeros(4)).z[-1]
-        worst = max(worst, ff._tip_amplitude(mm, z))
-    assert 1e-3 * 1e-3 < worst < 0.01e-3
-    tab = ff.inverse_dynamics(model, plan.path, 2.0, 1e-3)
-    assert tab.info["peak_torque_Nm"] < 0.1
-    assert plan.path.jet(1.5, 1)[:, 0] == pytest.approx([1.0, 0.0], abs=1e-12)
-
-
 def test_errors_name_the_setting(model):
     with pytest.raises(fa.ConfigError, match=r"reference = sine .* cannot be followed: .* "
                        r"above controller.torque_limit = 1.91 N m"):
@@ -143,10 +127,6 @@ def test_errors_name_the_setting(model):
     with pytest.raises(fa.ConfigError, match="is not periodic: a periodic orbit needs a "
                        "periodic reference"):
         ff.periodic_orbit(model, fa.Quintic(0.0, 1.0, 0.0, 1.0))
-    with pytest.raises(fa.ConfigError, match=r"reference.move_duration = -1 is out of range"):
-        ff.rest_to_rest([model], 0.0, 1.0, 0.0, -1)
-    with pytest.raises(fa.ConfigError, match="feedforward.models must all have the same"):
-        ff.rest_to_rest([model, fa.ArmModel(P, 3)])
 
 
 def test_tip_vibration_metric_on_the_feedforward_run(model, sine_plan):
@@ -170,33 +150,6 @@ def test_tip_vibration_metric_on_the_feedforward_run(model, sine_plan):
     assert run_metrics(r2, 1.0, SINE, with_tip_vibration=True)["tip_vibration_mm"] > 1.0
 
 
-def test_linear_chord_jacobian_gives_the_forward_difference_plan(model, monkeypatch):
-    """The rest-to-rest plan solved with the linear beams' closed-form Jacobian (the
-    default) and with the forward-difference one: the same path (coefficients to 1e-7 of
-    their size; both stop at 1e-10 of the first residual), the first with about a fifth
-    of the beam integrations (on the 5-payload plan of the rig: 9 iterations, about 50
-    runs against 230; 0.77 s against 3.4 s)."""
-    pay = ff.chebyshev_payloads(0.15, 0.25, 3)
-    models = [model.with_params(tip_mass=float(m)) for m in pay]
-    fast = ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
-    calls = {"n": 0}
-    run = ff.HubDrivenBeam.run_jets
-
-    def counted(self, *a, **k):
-        calls["n"] += 1
-        return run(self, *a, **k)
-
-    monkeypatch.setattr(ff.HubDrivenBeam, "run_jets", counted)
-    ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
-    n_fast = calls["n"]
-    calls["n"] = 0
-    monkeypatch.setattr(ff, "_linear_end_jacobian", lambda *a: None)
-    slow = ff.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0)
-    scale = np.abs(slow.coefficients).max()
-    assert np.abs(fast.coefficients - slow.coefficients).max() < 1e-7 * scale
-    assert n_fast < 0.5 * calls["n"]
-
-
 @pytest.mark.parametrize("nl, peak", [("elastica", 0.2126), ("stiffened", 0.2132)])
 def test_sine_table_peak_torque_on_each_accurate_link(nl, peak):
     """The paper's sine from rest (start_from_rest onto its orbit, 1 ms table): peak
@@ -205,6 +158,6 @@ def test_sine_table_peak_torque_on_each_accurate_link(nl, peak):
     docs/fidelity.md), both far under the 1.91 N m limit."""
     m = fa.ArmModel(P, 2, nl)
     orbit = ff.periodic_orbit(m, SINE)
-    plan = ff.start_from_rest([m], SINE, orbits=[orbit])
+    plan = tr.start_from_rest([m], SINE, orbits=[orbit])
     tab = ff.inverse_dynamics(m, plan.path, 2.0, 1e-3)
     assert tab.info["peak_torque_Nm"] == pytest.approx(peak, abs=1e-4)

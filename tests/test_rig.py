@@ -223,8 +223,8 @@ def test_the_undamped_robust_rule_needs_a_damping_floor():
         RigRules(link_noise="robust_undamped", robust_damping=0.0)
 
 def test_rig_scenarios_meet_the_nominal_targets():
-    """scenarios/rig_sine.toml (the servo feedback) and rig_rest_to_rest.toml (the LQG) on
-    the nominal n = 2 plant, rig sensors, E(t) on (the done-when targets: sine 0.002 deg
+    """scenarios/rig_sine.toml (feedback "auto": the servo) and rig_rest_to_rest.toml (the
+    LQG) on the nominal n = 2 plant, rig sensors, E(t) on (the done-when targets: sine 0.002 deg
     over [1, 5] s, 0.05 mm of tip vibration, 0.5 N m, 30 N m/s; rest-to-rest 0.02 mm,
     0.002 deg, 30 N m/s; measured 0.00018 deg, 0.0044 mm, 0.26 N m, 0.87 N m/s and, with
     the closed-loop plan, 0.0022 mm, 0.0003 deg, 0.03 N m/s); rig_sine_lqg.toml, the
@@ -234,6 +234,7 @@ def test_rig_scenarios_meet_the_nominal_targets():
     assert m["max_abs_error_deg"] <= 0.002 and m["tip_vibration_mm"] <= 0.05
     assert m["max_abs_torque_Nm"] <= 0.5 and m["torque_tv_per_s"] <= 30
     assert m["residual_tip_mm"] is None and m["design"]["feedback"] == "servo"
+    assert m["design"]["feedback_rule"] == "auto: the servo"
     np.testing.assert_allclose(m["design"]["internal_model_harmonics"],
                                [2 * np.pi * k for k in (1, 3, 5, 7, 9)])
     sc = load_scenario(f"{SCEN}/rig_sine_lqg.toml")
@@ -256,15 +257,19 @@ def test_rig_settings_are_checked_and_filled_in():
     st = resolve(_raw())
     rig = st["controller"]["rig"]
     assert rig["link_noise"] == "robust" and rig["payload_models"] == 5
-    assert st["controller"]["torque_limit"] == 1.91 and st["controller"]["feedback"] == "lqg"
+    assert st["controller"]["torque_limit"] == 1.91 and st["controller"]["feedback"] == "auto"
+    # the payload range by rule (the controller model's tip mass +-25 %) unless given
+    assert rig["payload_min"] is None and rig["payload_max"] is None
     for bad, msg in (({"rig": {"payload_models": 9}}, "controller.rig.payload_models = 9 is "
                       "out of range"),
                      ({"rig": {"filters": "some"}}, "controller.rig.filters = 'some' is not "
                       "allowed"),
                      ({"rig": {"gain": 1}}, "controller.rig.gain is not a known setting"),
                      ({"feedback": "pid"}, "controller.feedback = 'pid' is not allowed"),
-                     ({"rig": {"payload_min": 0.3}}, "payload_min = 0.3 and payload_max = "
-                      "0.25 are out of range")):
+                     ({"rig": {"payload_min": 0.3}}, "controller.rig.payload_min is given "
+                      "alone: give payload_min and payload_max together"),
+                     ({"rig": {"payload_min": 0.3, "payload_max": 0.25}}, "payload_min = 0.3 "
+                      "and payload_max = 0.25 are out of range")):
         with pytest.raises(fa.ConfigError, match=msg):
             resolve(_raw(**bad))
     raw = _raw()

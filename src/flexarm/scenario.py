@@ -154,8 +154,9 @@ RIG_KEYS = {
     "internal_model": (_BOOL, True, None, None),
     "anti_windup": (_BOOL, True, None, None),
     "r": (_NUM, 0.0, 0.0, 1e12),
-    "payload_min": (_NUM, 0.15, 0.0, 1e3),
-    "payload_max": (_NUM, 0.25, 0.0, 1e3),
+    # absent: the controller model's tip mass +-25 % (flexarm.control.rig.RigRules.for_model)
+    "payload_min": (_NUM, None, 0.0, 1e3),
+    "payload_max": (_NUM, None, 0.0, 1e3),
     "payload_models": (_INT, 5, 1, 8),
     "t_join": (_NUM, 0.0, 0.0, 1e3),
     "reference_state": (_STR, "plan", REFERENCE_STATES, None),
@@ -379,7 +380,7 @@ def _resolve_controller(craw, base_dir, out):
     elif typ == "rig":
         keys = dict(COMMON_CTRL)
         keys["torque_limit"] = (_NUM, RIG_TORQUE_LIMIT, 0.0, 1e6)   # the rig motor's peak
-        keys["feedback"] = (_STR, "lqg", FEEDBACKS, None)
+        keys["feedback"] = (_STR, "auto", FEEDBACKS, None)
     else:
         keys = {**COMMON_CTRL, **SLOW_KEYS[typ]}
     flat = {k: v for k, v in craw.items() if k not in sub_tables}
@@ -392,10 +393,16 @@ def _resolve_controller(craw, base_dir, out):
     if typ == "rig":
         res["rig"] = _table({"rig": craw.get("rig", {})}, "controller.rig", RIG_KEYS)
         r = res["rig"]
-        if not 0 < r["payload_min"] <= r["payload_max"]:
-            raise ConfigError(f"controller.rig.payload_min = {r['payload_min']:g} and "
-                              f"payload_max = {r['payload_max']:g} are out of range: need "
-                              "0 < payload_min <= payload_max (kg)")
+        lo, hi = r["payload_min"], r["payload_max"]
+        if (lo is None) != (hi is None):
+            given = "payload_min" if hi is None else "payload_max"
+            raise ConfigError(f"controller.rig.{given} is given alone: give payload_min and "
+                              "payload_max together, or neither (the controller model's tip "
+                              "mass +-25 %)")
+        if lo is not None and not (0 <= lo <= hi and hi > 0):
+            raise ConfigError(f"controller.rig.payload_min = {lo:g} and "
+                              f"payload_max = {hi:g} are out of range: need "
+                              "0 <= payload_min <= payload_max, payload_max > 0 (kg)")
         rtype = out["reference"]["type"]
         if rtype not in ("sine", "quintic"):
             raise ConfigError(f"reference.type = {rtype!r} cannot be planned for "
@@ -525,10 +532,8 @@ def _rig(c, ref, duration, cmodel, sensor):
     """The rig controller of flexarm.control.rig from [controller] and [reference]."""
     r = c["rig"]
     if ref["type"] == "sine":
-        task = RigTask.sine(ref["amplitude"], ref["frequency"], duration)
-        if ref["phase"] or ref["offset"]:
-            raise ConfigError("reference.phase and reference.offset must be 0 for "
-                              "controller.type = 'rig' (the arm starts from rest at 0)")
+        task = RigTask.sine(ref["amplitude"], ref["frequency"], duration, ref["phase"],
+                            ref["offset"])
     else:
         task = RigTask.rest_to_rest(ref["start"], ref["end"], ref["t0"],
                                     ref["move_duration"], duration)
@@ -539,7 +544,9 @@ def _rig(c, ref, duration, cmodel, sensor):
                      filters=r["filters"], post_filter_noise=r["post_filter_noise"],
                      separation=r["separation"], integral=r["integral"],
                      internal_model=r["internal_model"], anti_windup=r["anti_windup"],
-                     r=r["r"] or None, payload_range=(r["payload_min"], r["payload_max"]),
+                     r=r["r"] or None,
+                     payload_range=(None if r["payload_min"] is None
+                                    else (r["payload_min"], r["payload_max"])),
                      payload_models=r["payload_models"], t_join=r["t_join"] or None,
                      reference_state=r["reference_state"], settle_time=r["settle_time"],
                      gear_range=(r["gear_min"], r["gear_max"]))

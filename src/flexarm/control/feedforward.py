@@ -33,18 +33,13 @@ The torque is planned for :math:`\theta^* - T_s^2\ddot\theta^*/12`
 at the samples; the reference state stays on :math:`\theta^*`.  No exact discrete inverse
 exists in bounded form: the sampled arm has sampling zeros on or outside the unit circle.
 
-Planned paths
--------------
-* :func:`periodic_orbit`: Newton on the period map of the beam under an exactly periodic
-  hub motion (shooting; finite-difference monodromy on the compiled integrator).
-* :func:`start_from_rest` and :func:`rest_to_rest`: on a transition :math:`[t_a, t_b]`
-  the hub path is the degree-9 Hermite polynomial that matches position and four
-  derivatives at both ends, plus correction terms
-  :math:`s_j(1 - u^2)^5 P_l(u)\{\cos,\sin\}(\omega_i(t - t_m))` that keep those end
-  conditions (:class:`TransitionPiece`).  Their 2 n k coefficients are solved by Newton
-  so that the beam of each of k design models (payloads) reaches its target at
-  :math:`t_b`: rest, or its own periodic orbit.  The rules behind every setting are in
-  ``docs/rig.md``.
+Periodic orbits
+---------------
+:func:`periodic_orbit`: Newton on the period map of the beam under an exactly periodic
+hub motion (shooting; finite-difference monodromy on the compiled integrator).  The
+planned transitions between paths (a start from rest onto an orbit, a rest-to-rest move)
+are :mod:`flexarm.control.transition`'s; the rules behind every setting are in
+``docs/rig.md``.
 """
 
 from __future__ import annotations
@@ -62,9 +57,8 @@ from .design import RIG_TORQUE_LIMIT
 from .lti import Feedforward
 
 __all__ = ["SinePath", "ConstantPath", "PolyPiece", "PiecewisePath", "HoldCompensated",
-           "TransitionPiece", "path_from_reference", "HubDrivenBeam", "FeedforwardPlan",
-           "inverse_dynamics", "Orbit", "periodic_orbit", "TransitionPlan", "rest_to_rest",
-           "start_from_rest", "chebyshev_payloads", "TORQUE_LIMIT", "PLAN_TOLERANCE"]
+           "path_from_reference", "HubDrivenBeam", "FeedforwardPlan", "inverse_dynamics",
+           "Orbit", "periodic_orbit", "TORQUE_LIMIT"]
 
 #: the rig motor's peak torque, N m
 TORQUE_LIMIT = RIG_TORQUE_LIMIT
@@ -72,9 +66,6 @@ TORQUE_LIMIT = RIG_TORQUE_LIMIT
 JET_ORDER = 4
 #: the RK4 step of the beam under the hub: omega_b h <= this (local error ~ 3e-9 relative)
 OMEGA_H = 0.05
-#: largest tip amplitude (m) a plan may leave in a design model: 1 um, 1/20 of the
-#: tightest vibration requirement of the rig's tasks (0.02 mm)
-PLAN_TOLERANCE = 1e-6
 
 
 # --- hub paths: jets (theta and its derivatives) at arrays of times ---------------------
@@ -490,24 +481,20 @@ def _linear_orbit_guess(beam, path, t0):
     return np.concatenate([g * np.sin(ph), g * w * np.cos(ph)])
 
 
-def _newton(residual, x0, jac_step, tol, max_iter, what, jacobian=None):
+def _newton(residual, x0, jac_step, tol, max_iter, what, atol=0.0):
     """Newton with a forward-difference Jacobian and step halving; (x, r, its, rel).
+    Stops at |r| <= max(tol |r_0|, atol).
 
     The Jacobian is kept while each step cuts the residual at least fivefold (a chord
     method): the residuals here are nearly linear in the unknowns, and a Jacobian costs
-    one integration per unknown (and per design model).  ``jacobian``, if given, is a
-    cheap approximate Jacobian tried first (the linearised model's, exact for an affine
-    residual); once a step with it fails to cut the residual fivefold, the
-    forward-difference one takes over.
+    one integration per unknown.
     """
     x = np.array(x0, float)
     r = residual(x)
     r0 = max(np.linalg.norm(r), 1e-300)
     it = 0
     J = None
-    while it < max_iter and np.linalg.norm(r) > tol * r0:
-        if J is None and jacobian is not None:
-            J, jacobian = jacobian, None      # used until it stops paying
+    while it < max_iter and np.linalg.norm(r) > max(tol * r0, atol):
         if J is None:
             J = np.empty((r.size, x.size))
             for j in range(x.size):
@@ -526,7 +513,7 @@ def _newton(residual, x0, jac_step, tol, max_iter, what, jacobian=None):
                 break
             lam *= 0.5
         else:
-            if J is not None and it > 1:
+            if it > 1:
                 J = None   # a stale Jacobian may be why: try once with a fresh one
                 continue
             break          # stagnation at the integration noise, or no solution
@@ -554,7 +541,10 @@ def periodic_orbit(model, reference, t0=0.0, tol=1e-12, max_iter=20) -> Orbit:
 
     z_guess = _linear_orbit_guess(beam, path, t0)
     scale = np.maximum(np.abs(z_guess), 1e-3 * max(np.abs(z_guess).max(), 1e-6))
-    z, r, it, rel = _newton(G, z_guess, 1e-7 * scale, tol, max_iter, "periodic orbit")
+    # stop at the integration's own precision: a near-linear orbit's first residual is
+    # already small, and iterating on below 1e-11 of the orbit only chases rounding
+    z, r, it, rel = _newton(G, z_guess, 1e-7 * scale, tol, max_iter, "periodic orbit",
+                            atol=1e-11 * max(np.linalg.norm(z_guess), 1e-12))
     if rel > 1e-8 and np.linalg.norm(r) > 1e-10 * max(np.linalg.norm(z), 1e-12):
         raise DesignError(f"no periodic orbit of the beam under the {path.describe()} "
                           f"(tip mass {model.params.tip_mass:g} kg): Newton stops at "
@@ -568,253 +558,3 @@ def periodic_orbit(model, reference, t0=0.0, tol=1e-12, max_iter=20) -> Orbit:
     mono += np.eye(z.size)
     return Orbit(model, path, t0, T, z, mono, np.linalg.eigvals(mono),
                  float(np.linalg.norm(r)), it, time.perf_counter() - tic)
-
-
-# --- transitions: Hermite base + modal corrections, Newton over several models -----------
-def _hermite_legendre(ja, jb, T, order=JET_ORDER):
-    """Legendre coefficients (u in [-1, 1] over T) of the degree 2 order + 1 polynomial
-    with derivatives 0..order ``ja`` at the start and ``jb`` at the end."""
-    deg = 2 * order + 1
-    A = np.zeros((deg + 1, deg + 1))
-    g = 2.0 / T
-    for j in range(deg + 1):
-        e = np.zeros(deg + 1)
-        e[j] = 1.0
-        for k in range(order + 1):
-            dk = leg.legder(e, k) if k else e
-            A[k, j] = leg.legval(-1.0, dk) * g**k
-            A[order + 1 + k, j] = leg.legval(1.0, dk) * g**k
-    return np.linalg.solve(A, np.concatenate([ja[:order + 1], jb[:order + 1]]))
-
-
-def _bubble(order=JET_ORDER):
-    """Legendre coefficients of (1 - u^2)^(order + 1): zero with its first ``order``
-    derivatives at u = +-1."""
-    bub = np.array([1.0])
-    for _ in range(order + 1):
-        bub = leg.legmul(bub, [2.0 / 3.0, 0.0, -2.0 / 3.0])   # 1 - u^2 = 2/3 (P0 - P2)
-    return bub
-
-
-class TransitionPiece:
-    """theta(t) = base(u) + sum_j c_j b_j(t) on [t0, t0 + T], u = 2 (t - t0)/T - 1.
-
-    b_j(t) = s_j (1 - u^2)^5 P_l(u) trig(omega_i (t - t_mid)), trig = cos or sin: an
-    oscillation at a beam frequency, Legendre-modulated, under a bubble that keeps the
-    base's C^4 end conditions; s_j scales each term to a peak acceleration of 1 rad/s^2
-    so that the Newton columns are comparable.  Terms at the beam's own frequencies make
-    the Newton system nearly block-diagonal by mode (condition ~10, against 1e7 for plain
-    polynomial corrections, which hardly reach the second mode).
-    """
-
-    breaks = ()
-    period = None
-
-    def __init__(self, t0, T, base, omegas, n_poly, c=None):
-        self.t0, self.T = float(t0), float(T)
-        self.tm = self.t0 + 0.5 * self.T
-        self.base = PolyPiece(t0, T, base)
-        self.terms = [(l, float(om), kind) for om in omegas for l in range(n_poly)
-                      for kind in ("cos", "sin")]
-        bub = _bubble()
-        self._pd = []
-        for (l, _, _) in self.terms:
-            e = np.zeros(l + 1)
-            e[l] = 1.0
-            ders = [leg.legmul(bub, e)]
-            for _ in range(JET_ORDER + 2):
-                ders.append(leg.legder(ders[-1]))
-            self._pd.append(ders)
-        self.scale = np.ones(len(self.terms))
-        ts = np.linspace(self.t0, self.t0 + self.T, 4001)
-        self.scale = 1.0 / np.abs(self.term_jets(ts, 2)[:, 2]).max(axis=1)
-        self.c = np.zeros(len(self.terms)) if c is None else np.asarray(c, float)
-
-    def with_coefficients(self, c):
-        new = object.__new__(TransitionPiece)
-        new.__dict__.update(self.__dict__)
-        new.c = np.asarray(c, float)
-        return new
-
-    def term_jets(self, t, order=JET_ORDER):
-        """(terms, order + 1, len(t)): derivatives 0..order of every (scaled) term."""
-        t = np.atleast_1d(np.asarray(t, float))
-        u = 2.0 * (t - self.t0) / self.T - 1.0
-        g = 2.0 / self.T
-        out = np.empty((len(self.terms), order + 1, t.size))
-        for j, ((_, om, kind), ders) in enumerate(zip(self.terms, self._pd, strict=True)):
-            pk = [leg.legval(u, ders[k]) * g**k for k in range(order + 1)]
-            e = np.exp(1j * om * (t - self.tm))
-            for k in range(order + 1):
-                acc = sum(math.comb(k, i) * pk[i] * (1j * om)**(k - i) for i in range(k + 1))
-                v = acc * e
-                out[j, k] = (v.real if kind == "cos" else v.imag) * self.scale[j]
-        return out
-
-    def jet(self, t, order=JET_ORDER):
-        return self.base.jet(t, order) + np.tensordot(self.c, self.term_jets(t, order), 1)
-
-    def describe(self):
-        return (f"transition on [{self.t0:g}, {self.t0 + self.T:g}] s "
-                f"({len(self.terms)} correction terms)")
-
-
-def chebyshev_payloads(lo, hi, k):
-    """k Chebyshev nodes (first kind) of [lo, hi], ascending.
-
-    The beam's end state is a smooth function of the payload; vanishing at k nodes leaves
-    an interpolation error proportional to prod (m - m_i), smallest over the range at the
-    Chebyshev nodes."""
-    i = np.arange(k)
-    return np.sort(0.5 * (lo + hi) + 0.5 * (hi - lo) * np.cos((2 * i + 1) * np.pi / (2 * k)))
-
-
-@dataclass
-class TransitionPlan:
-    """A planned hub path and what it leaves in each design model."""
-
-    path: PiecewisePath
-    t_start: float
-    t_end: float
-    coefficients: np.ndarray
-    models: list
-    residual_tip: list          # tip amplitude of each design model's end mismatch, m
-    iterations: int
-    seconds: float
-    orbits: list = field(default_factory=list)
-
-
-def _check_models(models):
-    models = list(models)
-    if not models:
-        raise ConfigError("feedforward.models is empty: give at least one design model")
-    if any(m.n_modes != models[0].n_modes for m in models):
-        raise ConfigError("feedforward.models must all have the same model.n_modes")
-    return models
-
-
-def _linear_end_jacobian(beams, W, t, terms):
-    r"""d(residual)/dc of the hub-held *linear* beams: the Jacobian of :func:`_plan`'s
-    residual for the linear model, in closed form.
-
-    With the hub prescribed, each mode of the linear beam is an oscillator
-    :math:`\ddot q_i + c_i\dot q_i + \omega_i^2 q_i = -h_i\ddot\theta`, so the end state
-    is a Duhamel integral of the term's hub acceleration, here by Simpson's rule on the
-    planning grid (odd, uniform).  The nonlinear models differ from it by the centrifugal
-    stiffening (dtheta^2 against omega_1^2, about 1 % on a 1 rad / 1 s move) and the
-    geometry, so as the chord Jacobian of Newton it gains about two digits a step at no
-    integration cost, where the forward-difference one costs one integration per unknown
-    and design model.
-    """
-    tau = t[-1] - t
-    wts = np.full(t.size, 2.0)
-    wts[1::2] = 4.0
-    wts[0] = wts[-1] = 1.0
-    wts *= (t[1] - t[0]) / 3.0
-    A = terms[:, 2, :] * wts                       # hub accelerations, weighted
-    rows = []
-    for b, w in zip(beams, W, strict=True):
-        om = b.omega_beam[:, None]
-        zeta = np.asarray(b.model.modal_c, float)[:, None] / (2.0 * om)
-        od = om * np.sqrt(1.0 - zeta**2)
-        decay = np.exp(-zeta * om * tau)
-        g = decay * np.sin(od * tau) / od
-        gd = decay * (np.cos(od * tau) - zeta * om / od * np.sin(od * tau))
-        h = np.asarray(b.model.modes.coupling, float)[:, None]
-        z = np.vstack([-h * (g @ A.T), -h * (gd @ A.T)])
-        rows.append(w[:, None] * z)
-    return np.vstack(rows)
-
-
-def _tip_amplitude(model, dz):
-    """Tip amplitude of the free vibration an end-state mismatch dz = (dq, ddq) leaves."""
-    n = model.n_modes
-    w = model.modes.omega
-    return float(sum(abs(model.modes.tip[i]) * math.hypot(dz[i], dz[n + i] / w[i])
-                     for i in range(n)))
-
-
-def _plan(models, start_piece, end_piece, ta, tb, targets, label, tol=1e-10, max_iter=12):
-    """The correction coefficients that put every design model's beam on its target at tb.
-
-    Unknowns: 2 n k coefficients for k models (one equation per beam state and model): for
-    each mode i, terms at omega_i (the mean over the models of their hub-held frequency)
-    with Legendre modulations P_0..P_{k-1}, cos and sin.  Residual per model:
-    (omega_i (q_i - q_i*), dq_i - dq_i*), the square root of twice the modal energy of the
-    mismatch.  Newton, forward-difference Jacobian, step halving.
-    """
-    tic = time.perf_counter()
-    beams = [HubDrivenBeam(m) for m in models]
-    k = len(models)
-    base = _hermite_legendre(start_piece.jet(ta, JET_ORDER)[:, 0],
-                             end_piece.jet(tb, JET_ORDER)[:, 0], tb - ta)
-    omegas = np.mean([b.omega_beam for b in beams], axis=0)
-    piece0 = TransitionPiece(ta, tb - ta, base, omegas, k)
-    steps = max(b.step_for(tb - ta)[0] for b in beams)
-    t = np.linspace(ta, tb, 2 * steps + 1)
-    base_jets = piece0.base.jet(t, 2)
-    terms = piece0.term_jets(t, 2)
-    W = [np.concatenate([b.omega_beam, np.ones(b.n)]) for b in beams]
-    z_start = np.zeros(2 * models[0].n_modes)
-
-    def R(c):
-        jets = base_jets + np.tensordot(c, terms, 1)
-        return np.concatenate([w * (b.run_jets(t, jets, z_start).z[-1] - zt)
-                               for b, zt, w in zip(beams, targets, W, strict=True)])
-
-    c, r, it, _ = _newton(R, np.zeros(len(piece0.terms)), np.full(len(piece0.terms), 1e-4),
-                          tol, max_iter, label,
-                          jacobian=_linear_end_jacobian(beams, W, t, terms))
-    res_tip = []
-    for i, (mdl, w) in enumerate(zip(models, W, strict=True)):
-        dz = r[i * w.size:(i + 1) * w.size] / w
-        res_tip.append(_tip_amplitude(mdl, dz))
-    worst = int(np.argmax(res_tip))
-    if res_tip[worst] > PLAN_TOLERANCE:
-        raise DesignError(f"{label}: the plan leaves {res_tip[worst] * 1e3:.3g} mm of tip "
-                          f"vibration in design model {worst + 1} (tip mass "
-                          f"{models[worst].params.tip_mass:g} kg), more than "
-                          f"{PLAN_TOLERANCE * 1e3:g} mm; change the move or the models")
-    path = PiecewisePath([ta, tb], [start_piece, piece0.with_coefficients(c), end_piece],
-                         label=label)
-    return TransitionPlan(path, ta, tb, c, models, res_tip, it, time.perf_counter() - tic)
-
-
-def rest_to_rest(models, start=0.0, end=1.0, t0=0.0, duration=1.0) -> TransitionPlan:
-    """A rest-to-rest hub path that leaves every design model's beam at rest.
-
-    The degree-9 C^4 rest-to-rest polynomial plus 2 n len(models) modal corrections solved
-    so that (q, dq) = 0 at t0 + duration for each design model (e.g. the Chebyshev nodes
-    of a payload range, :func:`chebyshev_payloads`).
-    """
-    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
-        raise ConfigError(f"reference.move_duration = {duration} is out of range: must be "
-                          "> 0 (s)")
-    models = _check_models(models)
-    zeros = [np.zeros(2 * models[0].n_modes) for _ in models]
-    return _plan(models, ConstantPath(start), ConstantPath(end), t0, t0 + duration, zeros,
-                 f"rest-to-rest move of {end - start:g} rad "
-                 f"(reference.move_duration = {duration:g} s)")
-
-
-def start_from_rest(models, reference, t_join=None, theta0=0.0, orbits=None
-                    ) -> TransitionPlan:
-    """A hub path from rest at theta0 (t = 0) that joins a periodic reference at t_join
-    (C^4) with every design model's beam on its own periodic orbit; the exact reference
-    after t_join.
-
-    Rule: t_join = one period (1 s for the paper's sine): the transition must be over
-    before the metrics start, and the longest transition is the gentlest.
-    """
-    path_ref, T = _require_periodic(reference)
-    models = _check_models(models)
-    if orbits is None:
-        orbits = [periodic_orbit(m, path_ref) for m in models]
-    t_join = T if t_join is None else float(t_join)
-    if not (math.isfinite(t_join) and t_join > 0):
-        raise ConfigError(f"feedforward.t_join = {t_join} is out of range: must be > 0 (s)")
-    targets = [o.state(t_join) for o in orbits]
-    plan = _plan(models, ConstantPath(theta0), path_ref, 0.0, t_join, targets,
-                 f"start from rest onto the {path_ref.describe()}")
-    plan.orbits = orbits
-    return plan

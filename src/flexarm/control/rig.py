@@ -82,6 +82,7 @@ from ..arm import kernel as pk
 from ..errors import ConfigError, DesignError
 from . import analysis
 from . import feedforward as ff
+from . import transition as tr
 from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
 from .hub_loop import hub_loop_blocks
@@ -96,13 +97,18 @@ __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES
 FILTER_RULES = ("all", "flexible", "none")
 LINK_NOISE_RULES = ("robust", "robust_undamped", "separation", "none")
 REFERENCE_STATES = ("plan", "simulated")
-FEEDBACKS = ("lqg", "composite", "servo")
+FEEDBACKS = ("auto", "lqg", "composite", "servo")
+#: why ``feedback = "auto"`` gives a move the LQG
+AUTO_MOVE = "a move: the servo has no internal model to hold it"
+#: the payload range a design holds by default: the model's tip mass +-25 %
+PAYLOAD_SPREAD = 0.25
 
 
 @dataclass(frozen=True)
 class RigTask:
-    """What the arm must do: ``kind`` "sine" (amplitude rad, frequency Hz, from rest) or
-    "rest_to_rest" (start, end rad; t0, move_duration s), over ``duration`` s."""
+    """What the arm must do: ``kind`` "sine" (amplitude rad, frequency Hz, phase rad,
+    offset rad: theta* = offset + amplitude sin(2 pi frequency t + phase), joined from rest
+    at 0) or "rest_to_rest" (start, end rad; t0, move_duration s), over ``duration`` s."""
 
     kind: str
     duration: float = 5.0
@@ -112,6 +118,8 @@ class RigTask:
     end: float = 1.0
     t0: float = 0.0
     move_duration: float = 1.0
+    phase: float = 0.0
+    offset: float = 0.0
 
     def __post_init__(self):
         if self.kind not in ("sine", "rest_to_rest"):
@@ -122,8 +130,15 @@ class RigTask:
                               "be > 0 (s)")
 
     @classmethod
-    def sine(cls, amplitude=2.0, frequency=1.0, duration=5.0) -> RigTask:
-        return cls("sine", float(duration), float(amplitude), float(frequency))
+    def sine(cls, amplitude=2.0, frequency=1.0, duration=5.0, phase=0.0, offset=0.0
+             ) -> RigTask:
+        return cls("sine", float(duration), float(amplitude), float(frequency),
+                   phase=float(phase), offset=float(offset))
+
+    @property
+    def sine_reference(self) -> Sine:
+        """The sine the task joins (a sine task's)."""
+        return Sine(self.amplitude, self.frequency, self.phase, self.offset)
 
     @classmethod
     def rest_to_rest(cls, start=0.0, end=1.0, t0=0.0, move_duration=1.0,
@@ -141,8 +156,10 @@ class RigRules:
     """The knobs of the rules; their defaults are the rules (``docs/rig.md``).
 
     ``e_amplitude`` (rad/s^2) and ``e_frequency`` (rad/s): the disturbance class the
-    estimator is told about (the issue's E(t) = 20 sin t); ``payload_range`` and
-    ``payload_models``: the rest-to-rest path's design payloads (Chebyshev nodes);
+    estimator is told about (the issue's E(t) = 20 sin t); ``payload_range`` (kg) and
+    ``payload_models``: the payloads the design must hold (the rest-to-rest path's design
+    payloads are its Chebyshev nodes, the robust rules' plants its ends); None: by rule
+    from the controller's model (:meth:`for_model`);
     ``reference_state``: "plan" (the planned path's states) or "simulated" (the nominal
     model's own response to the held table, the held torque's effect included);
     ``settle_time``: after a move, the time by which its ring must have died out (the
@@ -165,7 +182,7 @@ class RigRules:
     internal_model: bool = True
     anti_windup: bool = True
     r: float | None = None
-    payload_range: tuple = (0.15, 0.25)
+    payload_range: tuple | None = None
     payload_models: int = 5
     t_join: float | None = None
     reference_state: str = "plan"
@@ -186,10 +203,12 @@ class RigRules:
         if self.reference_state not in REFERENCE_STATES:
             raise ConfigError(f"controller.rig.reference_state = {self.reference_state!r} is "
                               "not allowed; choose one of " + ", ".join(REFERENCE_STATES))
-        lo, hi = self.payload_range
-        if not (0 < lo <= hi and math.isfinite(hi)):
-            raise ConfigError(f"controller.rig.payload_min, payload_max = {lo:g}, {hi:g} are "
-                              "out of range: need 0 < payload_min <= payload_max (kg)")
+        if self.payload_range is not None:
+            lo, hi = self.payload_range
+            if not (0 <= lo <= hi and 0 < hi and math.isfinite(hi)):
+                raise ConfigError(f"controller.rig.payload_min, payload_max = {lo:g}, {hi:g} "
+                                  "are out of range: need 0 <= payload_min <= payload_max, "
+                                  "payload_max > 0 (kg)")
         if not (math.isfinite(self.settle_time) and 0.01 <= self.settle_time <= 10):
             raise ConfigError(f"controller.rig.settle_time = {self.settle_time} is out of "
                               "range: allowed 0.01 to 10 (s)")
@@ -201,6 +220,20 @@ class RigRules:
         if not 1 <= self.payload_models <= 8:
             raise ConfigError(f"controller.rig.payload_models = {self.payload_models} is out "
                               "of range: 1 to 8")
+
+    def for_model(self, model) -> RigRules:
+        """These rules with every range that depends on the arm resolved against the
+        controller's model: the payload range, unless given, is the model's tip mass
+        times [1 - PAYLOAD_SPREAD, 1 + PAYLOAD_SPREAD]; a model without payload may pick
+        one up, so its range is [0, PAYLOAD_SPREAD x the beam's mass]."""
+        if self.payload_range is not None:
+            return self
+        m = float(model.params.tip_mass)
+        if m > 0:
+            rng = ((1.0 - PAYLOAD_SPREAD) * m, (1.0 + PAYLOAD_SPREAD) * m)
+        else:
+            rng = (0.0, PAYLOAD_SPREAD * float(model.params.beam_mass))
+        return replace(self, payload_range=rng)
 
 
 def _hold_response(model, tau, x0, Ts):
@@ -231,7 +264,7 @@ def _tables(model, path, task: RigTask, rules: RigRules, margin):
         length = task.duration + Ts
         t_ref = Ts * np.arange(round(length / Ts) + 1)
         ref = PlannedReference.from_path(path, t_ref, "start from rest onto the sine",
-                                         sine=Sine(task.amplitude, task.frequency))
+                                         sine=task.sine_reference)
     else:
         # after the move the table is zero and the reference at rest: it holds its last row
         length = task.move_end + 0.5
@@ -248,17 +281,16 @@ def _tables(model, path, task: RigTask, rules: RigRules, margin):
 def with_coefficients(path, coefficients):
     """The planned path with its transition's correction coefficients replaced."""
     pieces = list(path.pieces)
-    i = next(i for i, p in enumerate(pieces) if isinstance(p, ff.TransitionPiece))
+    i = next(i for i, p in enumerate(pieces) if isinstance(p, tr.SplineTransition))
     pieces[i] = pieces[i].with_coefficients(coefficients)
     return ff.PiecewisePath(path.breaks, pieces, label=path.label)
 
 
 @functools.lru_cache(maxsize=32)
-def _orbit(params, n_modes, nonlinearity, amplitude, frequency):
+def _orbit(params, n_modes, nonlinearity, sine: Sine):
     """The beam's periodic orbit under the sine on a model (cached: the plan and the
     servo's harmonic rule both need the nominal one)."""
-    return ff.periodic_orbit(ArmModel(params, n_modes, nonlinearity),
-                             Sine(amplitude, frequency))
+    return ff.periodic_orbit(ArmModel(params, n_modes, nonlinearity), sine)
 
 
 @functools.lru_cache(maxsize=16)
@@ -270,22 +302,23 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
     margin = model.slow_inertia * rules.e_amplitude / params.gear_ratio
     limit = rules.torque_limit
     if task.kind == "sine":
-        sine = Sine(task.amplitude, task.frequency)
+        sine = task.sine_reference
         if limit:
             # the sine itself first: a reference the limit cannot follow is refused as such,
             # not as the resonance of the beam it would excite
             ff.inverse_dynamics(model, sine, 1.0 / task.frequency, Ts, torque_limit=limit,
                                 margin=margin)
-        orbit = _orbit(params, n_modes, nonlinearity, task.amplitude, task.frequency)
-        plan = ff.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
+        orbit = _orbit(params, n_modes, nonlinearity, sine)
+        plan = tr.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
         models = [model]
     else:
         lo, hi = rules.payload_range
         k = rules.payload_models
         pay = [params.tip_mass] if k == 1 else [float(m) for m in
-                                                ff.chebyshev_payloads(lo, hi, k)]
+                                                tr.chebyshev_payloads(lo, hi, k)]
         models = [model.with_params(tip_mass=m) for m in pay]
-        plan = ff.rest_to_rest(models, task.start, task.end, task.t0, task.move_duration)
+        plan = tr.rest_to_rest(models, task.start, task.end, task.t0, task.move_duration,
+                               nominal=model, torque=limit - margin if limit else None)
     tab, ref = _tables(model, plan.path, task, rules, margin)
     # the plan is only as good as its model: say which it was (by default the controller's
     # model is the plant's default, "elastica", the most accurate of flexarm's links)
@@ -295,14 +328,19 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
             "plan_iterations": plan.iterations,
             "plan_residual_tip_m": [float(v) for v in plan.residual_tip],
             "plan_payloads_kg": [float(m.params.tip_mass) for m in models],
+            "payload_range_kg": [float(v) for v in rules.payload_range],
             "plan_coefficients": [float(v) for v in plan.coefficients],
+            "plan_jerk_norm": plan.jerk_norm,
+            # private (not in the settings): the closed-loop plan searches along them
+            "_plan_jerk_directions": plan.jerk_directions,
             "torque_margin_Nm": float(margin), "plan_seconds": time.perf_counter() - tic}
     return tab, ref, info, plan.path
 
 
 def rig_feedforward(model, task: RigTask, rules: RigRules = RigRules()):
     """(FeedforwardPlan, PlannedReference, info) of a task on the controller's model."""
-    return _plan(model.params, model.n_modes, model.nonlinearity, task, rules)[:3]
+    return _plan(model.params, model.n_modes, model.nonlinearity, task,
+                 rules.for_model(model))[:3]
 
 
 def _filters(sensors, rules, a):
@@ -356,7 +394,7 @@ def robustness_plants(model, rules: RigRules):
     """The plants the robust link-noise rules keep stable: the controller's model with
     the payload at either end of the stated range, at the damping floor ("robust") or
     undamped ("robust_undamped": TABLE I's beam has no modal damping at all)."""
-    lo, hi = rules.payload_range
+    lo, hi = rules.for_model(model).payload_range
     zeta = 0.0 if rules.link_noise == "robust_undamped" else max(rules.robust_damping, 0.0)
     return [ArmModel(model.params.replace(tip_mass=m, modal_damping=zeta), model.n_modes,
                      model.nonlinearity) for m in (lo, hi)]
@@ -422,17 +460,20 @@ def clamped_frequencies(model) -> np.ndarray:
     return np.sqrt(np.abs(np.sort(w2)))
 
 
-def _least_decay(blocks, sampled, Ts, sensors):
+def _least_decay(blocks, sampled, Ts, sensors, where=False):
     """The least decay rate (1/s) of the oscillatory poles of the sampled loop of
     ``blocks`` on each of the ``sampled`` plants (:func:`analysis.sampled_plant`; real
-    poles are the servo's own and decay fast)."""
-    worst = np.inf
-    for plant in sampled:
+    poles are the servo's own and decay fast).  ``where``: also (plant index, the pole's
+    frequency rad/s)."""
+    worst, at = np.inf, (None, None)
+    for i, plant in enumerate(sampled):
         _, z, _ = analysis.block_closed_loop(blocks, Ts, sensors, None, plant)
         s = np.log(z.astype(complex)) / Ts
         s = s[s.imag > 1e-6]
-        worst = min(worst, float(-s.real.max()))
-    return worst
+        j = int(np.argmax(s.real))
+        if -s.real[j] < worst:
+            worst, at = float(-s.real[j]), (i, float(abs(s[j])))
+    return (worst, *at) if where else worst
 
 
 def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nominal,
@@ -443,7 +484,7 @@ def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nom
     periodic orbit minus the controller's model's (the feedforward's), at that harmonic,
     times the loop's torque-to-joint-reading response on the model (``nominal``: its
     sampled plant)."""
-    sine = Sine(task.amplitude, task.frequency)
+    sine = task.sine_reference
     w_ref = 2.0 * np.pi * task.frequency
     Ts = rules.sample_time
     k = np.arange(1, int(np.floor(omega_top / w_ref)) + 1)
@@ -451,8 +492,7 @@ def _harmonic_errors(model, sensors, task: RigTask, rules: RigRules, blocks, nom
     def orbit_torque(m):
         mm = model.with_params(tip_mass=m)
         try:
-            orbit = _orbit(mm.params, mm.n_modes, mm.nonlinearity, task.amplitude,
-                           task.frequency)
+            orbit = _orbit(mm.params, mm.n_modes, mm.nonlinearity, sine)
         except DesignError as e:
             raise DesignError("controller.rig.feedback = 'servo' chooses its harmonics on "
                               f"the orbits at the payload range's ends, and at {m:g} kg "
@@ -535,12 +575,18 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
         lambda x: _least_decay(blocks_at(math.exp(x)), sampled, Ts, sensors), grid, 30)
     w0 = math.exp(log_w0)
     if not least > 0:
+        _, i, w = _least_decay(blocks_at(w0), sampled, Ts, sensors, where=True)
+        e = ends[i]
+        plant = (f"the tip mass at {e['tip_mass']:.3g} kg" if "tip_mass" in e else
+                 f"the gear stiffness at x{e['gear_stiffness'] / K:.3g}")
         im = "with" if omegas else "without"
-        raise DesignError("controller.rig.feedback = 'servo': no bandwidth in "
-                          f"[{2 * wcl[0]:.4g}, {wcl[1]:.4g}] rad/s keeps the payloads "
-                          f"{rules.payload_range} kg and the gear stiffness x"
-                          f"{rules.gear_range[0]:g}-{rules.gear_range[1]:g} stable {im} an "
-                          f"internal model (least decay {least:.3g} /s)")
+        raise DesignError("controller.rig.feedback = 'servo' cannot hold this arm stable: "
+                          "the hub servo does not damp the beam, and at every bandwidth in "
+                          f"[{2 * wcl[0]:.4g}, {wcl[1]:.4g}] rad/s a beam mode grows on a "
+                          f"robustness plant {im} an internal model (at best, {w0:.4g} "
+                          f"rad/s: the mode at {w:.4g} rad/s grows at {-least:.3g} /s with "
+                          f"{plant}, modal damping {damping:g}; controller.rig.payload_min /"
+                          " payload_max, gear_min / gear_max); feedback = 'lqg' damps it")
     info = {"servo_omega_0": w0, "servo_least_decay_per_s": least,
             "servo_bracket": [2.0 * float(wcl[0]), float(wcl[1])],
             "clamped_frequencies": [float(w) for w in wcl],
@@ -703,13 +749,33 @@ def _servo_only(params, n_modes, nonlinearity, sensors, task, rules, tic):
             "delay": 0}
 
 
+def _auto(model, sensors, task, rules, coefficients):
+    """``feedback = "auto"``: for a sine, the servo where its rules find a loop that keeps
+    every robustness plant stable (it holds the hub closest off the nominal payload,
+    docs/rig.md), else the LQG, which damps the beam; for a move, the LQG (the servo has
+    no internal model to hold it).  ``info["feedback_rule"]`` says which and why."""
+    why = AUTO_MOVE
+    if task.kind == "sine":
+        try:
+            ctrl, info = design_rig(model, sensors, task, rules, "servo", coefficients)
+        except (ConfigError, DesignError) as e:
+            why = f"the servo cannot be designed: {e}"
+        else:
+            info["feedback_rule"] = ctrl.info["feedback_rule"] = "auto: the servo"
+            return ctrl, info
+    ctrl, info = design_rig(model, sensors, task, rules, "lqg", coefficients)
+    info["feedback_rule"] = ctrl.info["feedback_rule"] = f"auto: the LQG ({why})"
+    return ctrl, info
+
+
 def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
                feedback: str = "lqg", coefficients=None):
     """The rig controller on the controller's model for a sensor set and a task.
 
     Returns (:class:`RigController`, info).  ``feedback`` "lqg" (the design of this
-    module), "composite" (the paper's structure on the same estimator, for comparison) or
-    "servo" (the hub servo with a plug-in internal model, for the sine).
+    module), "composite" (the paper's structure on the same estimator, for comparison),
+    "servo" (the hub servo with a plug-in internal model, for the sine) or "auto" (the
+    servo for a sine where its rules find a stable loop, else the LQG: :func:`_auto`).
     ``coefficients``: the planned path's transition coefficients in place of the plan's
     own (the feedback is the same design; :mod:`flexarm.sim.closed_loop_plan` chooses
     them on the closed loop).  An unobservable sensor set, a reference the torque limit
@@ -718,6 +784,9 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
     if feedback not in FEEDBACKS:
         raise ConfigError(f"controller.rig.feedback = {feedback!r} is not allowed; choose "
                           "one of " + ", ".join(FEEDBACKS))
+    rules = rules.for_model(model)
+    if feedback == "auto":
+        return _auto(model, sensors, task, rules, coefficients)
     key_sensors = replace(sensors, seed=0)
     d = _design(model.params, model.n_modes, model.nonlinearity, key_sensors, task, rules,
                 feedback)

@@ -41,7 +41,7 @@ from dataclasses import replace
 import numpy as np
 
 from .. import _design_cache
-from ..control.rig import RigRules, RigTask, design_rig
+from ..control.rig import AUTO_MOVE, RigRules, RigTask, design_rig
 from ..errors import ConfigError, DesignError
 from .loop import simulate
 from .plant import FlexiblePlant
@@ -54,9 +54,9 @@ PLANS = ("closed_loop", "open_loop")
 
 #: the residual's window after the settle time, s (the residual metric's shortest window)
 WINDOW = 2.0
-#: forward-difference step of the Jacobian, in the coefficients' unit (each correction
-#: term is scaled to a peak hub acceleration of 1 rad/s^2; the move's own is ~6 rad/s^2)
-FD_STEP = 1e-3
+#: forward-difference step of the Jacobian along each of the plan's unit-jerk directions,
+#: as a fraction of the open-loop path's own jerk norm (|int theta'''^2 dt|^(1/2))
+FD_JERK = 1e-3
 #: the line search's shortest step (a fraction of the Gauss-Newton step), and the least
 #: relative gain in cost for which another iteration is tried
 MIN_STEP = 1.0 / 16
@@ -108,9 +108,22 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
     horizon = t_from + WINDOW
     runs = 0
 
-    def tips(c):
+    c_open = np.array(info0["plan_coefficients"], float)
+    # the search runs along the plan's directions of unit jerk (cheapest first), so that
+    # a step's size is the path's change, not that of one payload's end state of one
+    # mode (ill-conditioned where the payloads' frequencies nearly coincide)
+    M = np.asarray(info0["_plan_jerk_directions"], float)
+    h_fd = FD_JERK * info0["plan_jerk_norm"]
+
+    def tips(y):
+        """Every payload's window of tip samples (the same samples), or None where the
+        path's feedforward would pass the torque limit (a step too far)."""
         nonlocal runs
-        ctrl, _ = design_rig(model, sensors, task, rules, feedback, coefficients=c)
+        try:
+            ctrl, _ = design_rig(model, sensors, task, rules, feedback,
+                                 coefficients=c_open + M @ y)
+        except ConfigError:
+            return None
         out = []
         for pl in plants:
             res = simulate(pl, ctrl, horizon, sensor=quiet)
@@ -120,54 +133,59 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
                                   f"tip mass {pl.model.params.tip_mass:g} kg failed "
                                   f"({res.message})")
             out.append(res.u_tip[res.t >= t_from - 1e-12])
-        return np.concatenate(out)      # every payload's window: the same samples
+        return np.concatenate(out)
 
-    c = np.array(info0["plan_coefficients"], float)
-    r = tips(c)
+    y = np.zeros(M.shape[1])
+    r = tips(y)
     r_open = r
 
-    def jacobian(c, r):
-        J = np.empty((r.size, c.size))
-        for j in range(c.size):
-            e = np.zeros(c.size)
-            e[j] = FD_STEP
-            J[:, j] = (tips(c + e) - r) / FD_STEP
+    def jacobian(y, r):
+        J = np.empty((r.size, y.size))
+        for j in range(y.size):
+            e = np.zeros(y.size)
+            e[j] = h_fd
+            r_j = tips(y + e)
+            if r_j is None:
+                e[j] = -h_fd
+                r_j = tips(y + e)
+            J[:, j] = (r_j - r) / e[j]
         return J
 
     # Gauss-Newton with a ratio-tested line search: the Jacobian is ill-conditioned
     # (singular values over ~1e6), and on some loops (a faster move, link_noise =
-    # "robust_undamped") the full step is hundreds of coefficient units long, where the
-    # loop is no longer linear in c; a step is taken where it gains at least half what
-    # the linear model predicts, else halved.  Broyden's secant keeps the Jacobian along
-    # the steps taken only; when no step passes, the Jacobian is taken afresh, once.
-    J = jacobian(c, r)
+    # "robust_undamped") the full step is long, where the loop is no longer linear in the
+    # path; a step is taken where it gains at least half what the linear model predicts,
+    # else halved.  Broyden's secant keeps the Jacobian along the steps taken only; when
+    # no step passes, the Jacobian is taken afresh, once.
+    J = jacobian(y, r)
     fresh, refreshes = True, 0
     iterations = 0                      # the steps taken
     for _ in range(max_iter + MAX_REFRESH):
-        dc = -np.linalg.lstsq(J, r, rcond=None)[0]
-        Jdc = J @ dc
+        dy = -np.linalg.lstsq(J, r, rcond=None)[0]
+        Jdy = J @ dy
         cost = float(r @ r)
-        if cost - float(np.sum((r + Jdc) ** 2)) < MIN_GAIN * cost:
+        if cost - float(np.sum((r + Jdy) ** 2)) < MIN_GAIN * cost:
             break                       # the linear model itself promises too little
         step = 1.0
         while step >= MIN_STEP:
-            r_new = tips(c + step * dc)
-            predicted = cost - float(np.sum((r + step * Jdc) ** 2))
-            if cost - float(r_new @ r_new) >= 0.5 * predicted > 0:
+            r_new = tips(y + step * dy)
+            predicted = cost - float(np.sum((r + step * Jdy) ** 2))
+            if r_new is not None and cost - float(r_new @ r_new) >= 0.5 * predicted > 0:
                 break
             step *= 0.5
         else:
             if fresh or refreshes >= MAX_REFRESH:
                 break
-            J, fresh, refreshes = jacobian(c, r), True, refreshes + 1
+            J, fresh, refreshes = jacobian(y, r), True, refreshes + 1
             continue
         iterations += 1
-        s_c = step * dc
-        J += np.outer(r_new - r - J @ s_c, s_c) / float(s_c @ s_c)
+        s_y = step * dy
+        J += np.outer(r_new - r - J @ s_y, s_y) / float(s_y @ s_y)
         fresh = False
-        c, r = c + s_c, r_new
+        y, r = y + s_y, r_new
         if float(r @ r) > (1.0 - MIN_GAIN) * cost or iterations >= max_iter:
             break                       # a step that hardly helped, or the last one
+    c = c_open + M @ y
     per = [float(v) for v in np.abs(r.reshape(len(payloads), -1)).max(axis=1)]
     open_per = [float(v) for v in np.abs(r_open.reshape(len(payloads), -1)).max(axis=1)]
     return c, {"plan": "closed_loop", "plan_settle_s": float(rules.settle_time),
@@ -202,7 +220,7 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         or "hit" when the coefficients were read from the design cache
         (:mod:`flexarm._design_cache`; the seconds are then the original design's).
     """
-    rules = RigRules() if rules is None else rules
+    rules = (RigRules() if rules is None else rules).for_model(model)
     if task.kind != "rest_to_rest":
         raise ConfigError("controller.rig.plan = 'closed_loop' is for a rest-to-rest move; "
                           "a sine's path is fixed by its periodic orbit")
@@ -228,10 +246,15 @@ def rig_controller(model, sensors, task: RigTask, rules: RigRules | None = None,
     planned on the closed loop (:func:`closed_loop_plan`) unless ``plan = "open_loop"``;
     a sine, and the composite comparison, as :func:`flexarm.control.rig.design_rig`
     plans them (the closed-loop plan is chosen for the LQG's own loop)."""
-    rules = RigRules() if rules is None else rules
+    rules = (RigRules() if rules is None else rules).for_model(model)
     if plan not in PLANS:
         raise ConfigError(f"controller.rig.plan = {plan!r} is not allowed; choose one of "
                           + ", ".join(PLANS))
+    if feedback == "auto" and task.kind == "rest_to_rest" and plan == "closed_loop":
+        # design_rig's "auto" rule for a move, with the closed-loop plan
+        ctrl, info = closed_loop_plan(model, sensors, task, rules, "lqg")
+        info["feedback_rule"] = ctrl.info["feedback_rule"] = f"auto: the LQG ({AUTO_MOVE})"
+        return ctrl, info
     if plan == "closed_loop" and task.kind == "rest_to_rest" and feedback == "lqg":
         return closed_loop_plan(model, sensors, task, rules, feedback)
     ctrl, info = design_rig(model, sensors, task, rules, feedback)
