@@ -6,6 +6,7 @@ file runs in well under a minute on two cores.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -21,8 +22,18 @@ import pytest
 
 from flexarm.cli import main
 from flexarm.errors import ConfigError
+from flexarm.io.tomlfile import load_toml
 from flexarm.scenario import build, resolve
-from flexarm.sweep import Sample, Vary, parse_sample, parse_vary, plan_sweep, run_sweep
+from flexarm.sweep import (
+    Sample,
+    SweepDefinition,
+    Vary,
+    parse_sample,
+    parse_vary,
+    plan_sweep,
+    run_point,
+    run_sweep,
+)
 from flexarm.sweep.execute import DIED, LocalPool
 from flexarm.sweep.progress import Progress
 from flexarm.sweep.store import Store
@@ -142,6 +153,148 @@ def test_plant_varies_while_controller_keeps_nominal_model(scenarios):
     sc = build(resolve(plan.job(0)["raw"], plan.base_dir))
     assert sc.model.params.tip_mass == 0.2
     assert sc.controller_model.params.tip_mass == 0.4
+
+
+def _plain_raw(path, params: dict) -> dict:
+    """The scenario at ``path`` with ``params`` written into it, as a user would."""
+    raw = load_toml(path)
+    for key, value in params.items():
+        *tables, last = key.split(".")
+        d = raw
+        for t in tables:
+            d = d.setdefault(t, {})
+        d[last] = value
+    return raw
+
+
+def test_redesign_designs_the_controller_on_each_points_arm(tmp_path):
+    # a key the scenario sets under [controller.model] stays as set, the others follow [arm]
+    s = tmp_path / "fixed_gear.toml"
+    s.write_text(FSMC + "[controller.model]\ngear_stiffness = 9000.0\n")
+    vary = ["arm.tip_mass=0.1:0.3:3", "arm.gear_stiffness=6000:8000:2"]
+    kept = plan_sweep(s, vary)
+    new = plan_sweep(s, vary, redesign=True)
+    assert not kept.redesign and new.redesign and kept.hash != new.hash
+    assert kept.n_points == new.n_points == 6
+    for i in range(6):
+        p = new.params(i)
+        assert kept.params(i) == p
+        settings = resolve(new.job(i)["raw"], new.base_dir)
+        # exactly the scenario with the point's values written into it
+        assert settings == resolve(_plain_raw(s, p), s.parent)
+        sc = build(settings)
+        assert sc.model.params.tip_mass == p["arm.tip_mass"]
+        assert sc.controller_model.params.tip_mass == p["arm.tip_mass"]
+        assert sc.model.params.gear_stiffness == p["arm.gear_stiffness"]
+        assert sc.controller_model.params.gear_stiffness == 9000.0
+        sc = build(resolve(kept.job(i)["raw"], kept.base_dir))
+        assert sc.model.params.tip_mass == p["arm.tip_mass"]
+        assert sc.controller_model.params.tip_mass == 0.2  # the nominal arm (Table I)
+        assert sc.controller_model.params.gear_stiffness == 9000.0
+    # nothing varied that changes the design: allowed, and the same points as without it
+    a = plan_sweep(s, ["disturbance.amplitude=0:40:3"], redesign=True)
+    b = plan_sweep(s, ["disturbance.amplitude=0:40:3"])
+    assert [a.job(i)["raw"] for i in range(3)] == [b.job(i)["raw"] for i in range(3)]
+    with pytest.raises(ConfigError, match="redesign = 'yes' is out of range: allowed true "
+                       "or false"):
+        plan_sweep(s, vary, redesign="yes")
+
+
+def test_redesign_runs_each_point_on_its_own_design(scenarios, tmp_path, capsys):
+    s = scenarios / "fsmc.toml"
+    vary = "arm.tip_mass=0.1:0.3:3"
+    rc = main(["sweep", str(s), "--out", str(tmp_path / "new"), "--vary", vary,
+               "--redesign", "--workers", "0"])
+    assert rc == 0, capsys.readouterr().err
+    run_sweep(plan_sweep(s, [vary]), tmp_path / "kept", workers=0, stream=io.StringIO())
+    new, kept = _rows(tmp_path / "new" / "results.sqlite"), _rows(tmp_path / "kept" /
+                                                                 "results.sqlite")
+    masses = [new[i][0]["arm.tip_mass"] for i in range(3)]
+    assert masses == pytest.approx([0.1, 0.2, 0.3])
+    for i, m in enumerate(masses):
+        # each stored run is the plain scenario at that tip mass, its controller designed
+        # on it
+        plain = run_point({"index": i, "raw": _plain_raw(s, {"arm.tip_mass": m}),
+                           "base_dir": str(s.parent)})
+        assert new[i][1] == "ok" and new[i][3] == plain["metrics"]
+    # the rigid plant under a controller designed on its own arm tracks alike at every
+    # payload; the nominal controller does not (except at the nominal payload)
+    err = [r[3]["max_abs_error_deg"] for r in (new[0], new[1], new[2])]
+    assert err[0] == err[1] == err[2]
+    assert kept[1][3] == new[1][3]
+    assert kept[0][3]["max_abs_error_deg"] > 2 * err[0]
+    assert kept[2][3]["max_abs_error_deg"] < 0.5 * err[2]
+    assert "was redesigned at every point" in (tmp_path / "new" / "summary.md").read_text()
+    text = (tmp_path / "kept" / "summary.md").read_text()
+    assert "the controller keeps the nominal model" in text and "redesigned" not in text
+    # the worst cases carry the model each point was designed on, and rerun it
+    for folder, redesigned in (("new", True), ("kept", False)):
+        cases = sorted((tmp_path / folder / "worst").glob("case_*.toml"))
+        assert cases
+        for case in cases:
+            i = int(case.stem[len("case_"):])
+            m = masses[i]
+            raw = load_toml(case)
+            assert raw["arm"]["tip_mass"] == m
+            assert raw["controller"]["model"]["tip_mass"] == (m if redesigned else 0.2)
+            assert ("designed afresh" in raw["description"]) == redesigned
+    case = sorted((tmp_path / "new" / "worst").glob("case_*.toml"))[0]
+    i = int(case.stem[len("case_"):])
+    assert main(["simulate", str(case), "--out", str(tmp_path / "rerun")]) == 0
+    again = json.loads((tmp_path / "rerun" / "metrics.json").read_text())
+    assert again["max_abs_error_deg"] == pytest.approx(new[i][3]["max_abs_error_deg"],
+                                                       rel=1e-12)
+
+
+def test_redesign_is_part_of_the_definition_and_resume_checks_it(scenarios, tmp_path,
+                                                                 capsys):
+    s = scenarios / "fsmc.toml"
+    plan = plan_sweep(s, ["arm.tip_mass=0.1:0.3:2"], redesign=True)
+    d = plan.definition
+    assert d.to_dict()["redesign"] is True
+    assert SweepDefinition.from_dict(json.loads(json.dumps(d.to_dict()))) == d
+    # without the option a definition hashes as before the option existed, so folders
+    # written then still resume; an old definition (no field) reads as without it
+    off = plan_sweep(s, ["arm.tip_mass=0.1:0.3:2"]).definition
+    old = {k: v for k, v in off.to_dict().items() if k != "redesign"}
+    text = json.dumps(old, sort_keys=True, separators=(",", ":"))
+    assert off.hash == hashlib.sha256(text.encode()).hexdigest() != d.hash
+    assert SweepDefinition.from_dict(old) == off and not off.redesign
+    assert off.differences(d) == ["--redesign"]
+    with pytest.raises(TypeError, match="redesign"):
+        SweepDefinition.from_dict({**old, "redesign": "yes"})
+
+    args = ["sweep", str(s), "--vary", "arm.tip_mass=0.1:0.3:2", "--workers", "0"]
+    for made, other in (([], ["--redesign"]), (["--redesign"], [])):
+        out = tmp_path / f"made{len(made)}"
+        assert main([*args, "--out", str(out), *made]) == 0
+        stored = json.loads((out / "sweep.json").read_text())
+        assert stored["definition"]["redesign"] is bool(made)
+        before = (out / "sweep.json").read_text(), _rows(out / "results.sqlite")
+        capsys.readouterr()
+        assert main([*args, "--out", str(out), *other, "--resume"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("flexarm: error: ")
+        assert "holds another sweep: --redesign differ(s) from this command" in err
+        assert ((out / "sweep.json").read_text(), _rows(out / "results.sqlite")) == before
+        assert main([*args, "--out", str(out), *made, "--resume"]) == 0
+    # a folder made before --redesign existed: its sweep.json has no such field
+    out = tmp_path / "made0"
+    stored = json.loads((out / "sweep.json").read_text())
+    del stored["definition"]["redesign"]
+    (out / "sweep.json").write_text(json.dumps(stored))
+    again = run_sweep(plan_sweep(s, ["arm.tip_mass=0.1:0.3:2"]), out, workers=0, resume=True,
+                      stream=io.StringIO(), summary=False)
+    assert again.ran == 0 and again.complete
+    with pytest.raises(ConfigError, match="--redesign differ"):
+        run_sweep(plan, out, workers=0, resume=True, stream=io.StringIO())
+    # the flag takes no value: argparse's one line, exit code 2
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "x"), "--redesign=yes"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--redesign" in err and not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("args, message", [

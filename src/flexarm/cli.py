@@ -239,7 +239,8 @@ def cmd_animate(args) -> int:
 def cmd_sweep(args) -> int:
     from .sweep import plan_sweep, run_sweep
 
-    plan = plan_sweep(args.scenario, args.vary, args.sample, args.samples, args.seed)
+    plan = plan_sweep(args.scenario, args.vary, args.sample, args.samples, args.seed,
+                      redesign=args.redesign)
     out = run_sweep(plan, Path(args.out), args.workers, args.scheduler, args.resume)
     counts = ", ".join(f"{out.counts.get(s, 0)} {s}" for s in ("ok", "diverged", "error"))
     print(f"{out.n_points} points ({counts}); {out.ran} run now on {out.backend} workers "
@@ -305,6 +306,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "CPU; 0 runs in this process)")
     w.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on the Dask cluster of this scheduler (tcp://host:8786)")
+    w.add_argument("--redesign", action="store_true",
+                   help="design the controller afresh at every point, on that point's arm "
+                   "and task (default: the controller keeps the nominal model and only the "
+                   "plant takes the varied arm.* values)")
     w.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out, running only the missing points")
     w.set_defaults(func=cmd_sweep)

@@ -13,8 +13,22 @@ scenario key (``arm.tip_mass``, ``disturbance.amplitude``, ``controller.slow.lam
 The *plant* takes the varied ``arm.*`` values while the *controller* keeps the nominal
 model: the scenario's ``controller.model`` (the arm the controller is designed on, by
 default a copy of ``[arm]``) is pinned to its nominal value before the point's values
-are set.  That is the point of a robustness sweep.  Varying ``controller.model.*`` or
+are set.  That is the point of a robustness sweep: one controller, designed once on the
+arm one believes in, against the arms it may meet.  Varying ``controller.model.*`` or
 any other ``controller.*`` key changes the controller.
+
+With ``redesign`` (``--redesign``) the pin is left out, so the controller is designed
+afresh at every point on that point's ``[arm]`` and task, exactly as a plain scenario
+with those values would be: ``controller.model`` keys the scenario does not set are the
+point's arm, and keys it sets explicitly stay as it sets them.  That answers another
+question, whether the *design rules* hold over a family of arms (every length of a
+product line, every payload a customer fits), rather than whether one controller copes
+with an arm it was not designed on.  It is part of the definition (and of its hash), so
+a folder is never resumed with the other setting; it is left out of the hash when off,
+so the hashes of sweeps without it, and of folders made before it existed, are
+unchanged.  A design that simulates (the rig move's closed-loop plan) is kept in
+:mod:`flexarm._design_cache`, so a repeated point or a resumed sweep does not pay it
+again.
 
 :func:`plan_sweep` checks a definition (every key is validated by
 :func:`flexarm.scenario.resolve`, so a bad key or value gives the usual one-line
@@ -134,28 +148,40 @@ class SweepDefinition:
     sample: tuple[Sample, ...] = ()
     samples: int = 0
     seed: int | None = None
+    redesign: bool = False
 
     def to_dict(self) -> dict:
         return {"scenario_text": self.scenario_text,
                 "vary": [asdict(v) for v in self.vary],
                 "sample": [asdict(s) for s in self.sample],
-                "samples": self.samples, "seed": self.seed}
+                "samples": self.samples, "seed": self.seed, "redesign": self.redesign}
 
     @classmethod
     def from_dict(cls, d: dict) -> SweepDefinition:
+        # a plan written before --redesign existed has no such field: it kept the nominal
+        # controller model
+        redesign = d.get("redesign", False)
+        if not isinstance(redesign, bool):
+            raise TypeError(f"redesign = {redesign!r} is not true or false")
         return cls(d["scenario_text"], tuple(Vary(**v) for v in d["vary"]),
-                   tuple(Sample(**s) for s in d["sample"]), d["samples"], d["seed"])
+                   tuple(Sample(**s) for s in d["sample"]), d["samples"], d["seed"],
+                   redesign)
 
     @property
     def hash(self) -> str:
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        d = self.to_dict()
+        if not d["redesign"]:
+            # hashed as before the option existed: those sweeps' folders still resume
+            del d["redesign"]
+        text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
     def differences(self, other: SweepDefinition) -> list[str]:
         """What differs from ``other``, in the words of the command line."""
         a, b = self.to_dict(), other.to_dict()
         names = {"scenario_text": "the scenario file's content", "vary": "--vary",
-                 "sample": "--sample", "samples": "--samples", "seed": "--seed"}
+                 "sample": "--sample", "samples": "--samples", "seed": "--seed",
+                 "redesign": "--redesign"}
         return [names[k] for k in names if a[k] != b[k]]
 
     @property
@@ -200,7 +226,8 @@ class SweepPlan:
         The scenario file (its folder resolves relative paths in it).
     raw : dict
         The scenario as read, with ``controller.model`` pinned to the nominal arm when an
-        ``arm.*`` key is varied; each point sets its values into a copy.
+        ``arm.*`` key is varied and ``definition.redesign`` is off; each point sets its
+        values into a copy.
     axes : list of list of float
         The grid values of each ``--vary``.
     draws : list of list of float
@@ -227,6 +254,11 @@ class SweepPlan:
     @property
     def keys(self) -> list[str]:
         return self.definition.keys
+
+    @property
+    def redesign(self) -> bool:
+        """Whether the controller is designed afresh on each point's arm and task."""
+        return self.definition.redesign
 
     @property
     def monte_carlo(self) -> bool:
@@ -306,7 +338,7 @@ def _check_key(raw: dict, nominal: dict, base_dir: Path, key: str, probes, resol
 
 
 def plan_sweep(scenario, vary=(), sample=(), samples: int | None = None,
-               seed: int | None = None) -> SweepPlan:
+               seed: int | None = None, redesign: bool = False) -> SweepPlan:
     """Check a sweep definition against its scenario and draw its samples.
 
     Parameters
@@ -321,6 +353,12 @@ def plan_sweep(scenario, vary=(), sample=(), samples: int | None = None,
         Monte Carlo draws (default 100 when ``sample`` is given).
     seed : int, optional
         Seed of ``numpy.random.default_rng`` (default 0).
+    redesign : bool
+        False (the default): the controller keeps the nominal model at every point, only
+        the plant takes the varied ``arm.*`` values.  True: the controller is designed
+        afresh at every point on that point's arm and task, as the scenario with the
+        point's values set would design it (``controller.model`` keys the scenario sets
+        explicitly stay as set).  Without a varied ``arm.*`` key the two are the same.
 
     Raises
     ------
@@ -331,6 +369,8 @@ def plan_sweep(scenario, vary=(), sample=(), samples: int | None = None,
     from ..io.tomlfile import load_toml
     from ..scenario import build, resolve
 
+    if not isinstance(redesign, bool):
+        raise ConfigError(f"redesign = {redesign!r} is out of range: allowed true or false")
     vary = tuple(parse_vary(v) if isinstance(v, str) else v for v in vary)
     sample = tuple(parse_sample(s) if isinstance(s, str) else s for s in sample)
     if not vary and not sample:
@@ -360,8 +400,9 @@ def plan_sweep(scenario, vary=(), sample=(), samples: int | None = None,
     raw = load_toml(path)
     base_dir = path.parent
     nominal = resolve(raw, base_dir)
-    if any(k.startswith("arm.") for k in keys):
+    if not redesign and any(k.startswith("arm.") for k in keys):
         # the controller is designed on the nominal arm whatever the plant's arm is
+        # (with redesign, resolve fills controller.model from each point's [arm])
         raw.setdefault("controller", {})
         if not isinstance(raw["controller"], dict):
             raise ConfigError("controller must be a table")
@@ -380,7 +421,7 @@ def plan_sweep(scenario, vary=(), sample=(), samples: int | None = None,
     # a nominal scenario that cannot be built (missing torque file, failed design) would
     # fail at every point: refuse it now rather than record it n_points times
     build(resolve(raw, base_dir))
-    definition = SweepDefinition(text, vary, sample, samples, seed)
+    definition = SweepDefinition(text, vary, sample, samples, seed, redesign)
     axes = [v.values().tolist() for v in vary]
     draws: list = []
     if sample:

@@ -1,9 +1,11 @@
 """The report of a finished sweep: summary.md, plots, results.csv and the worst cases.
 
 Each worst case is written as a complete scenario (``worst/case_K.toml``, K the point
-index) with every setting resolved: the plant's varied arm and the controller's nominal
+index) with every setting resolved: the plant's varied arm and the controller's
 ``controller.model`` both appear explicitly, so ``flexarm simulate`` on it reruns
-exactly that point.
+exactly that point.  The controller's model is the nominal one, or with ``--redesign``
+the one the point's own scenario resolves to (its arm, with the scenario's explicit
+``[controller.model]`` keys).
 """
 
 from __future__ import annotations
@@ -70,9 +72,10 @@ def case_scenario(plan, params: dict, index: int) -> str:
     build(settings)  # fills in the designed gains, so the file needs no design step
     title = settings.get("title") or plan.scenario_path.stem
     settings["title"] = f"{title} (sweep point {index})"
-    settings["description"] = (f"point {index} of a flexarm sweep: {_params_text(params)}. "
-                               "The plant takes these values; the controller keeps its "
-                               "model, [controller.model].")
+    how = ("The controller was designed afresh on this point's arm and task "
+           "([controller.model])." if plan.redesign else
+           "The plant takes these values; the controller keeps its model, [controller.model].")
+    settings["description"] = f"point {index} of a flexarm sweep: {_params_text(params)}. {how}"
     head = (f"# Sweep point {index} of {plan.scenario_path.name}: {_params_text(params)}\n"
             "# every setting resolved; run it with: flexarm simulate THIS_FILE --out DIR\n")
     return head + dumps_toml(settings) + "\n"
@@ -179,6 +182,16 @@ def _how(plan) -> list[str]:
     return out
 
 
+def _design_text(plan) -> str:
+    """How the controller was designed at the points (nominal, or redesigned at each)."""
+    if plan.redesign:
+        return ("The controller was redesigned at every point (`--redesign`), on that point's "
+                "arm and task: `controller.model` follows the varied `arm.*` values, except "
+                "the keys the scenario sets under `[controller.model]`.")
+    return ("The plant takes the varied `arm.*` values; the controller keeps the nominal "
+            "model (`controller.model`).")
+
+
 def write_summary(plan, rows, out_dir) -> Path:
     """Write ``summary.md``, ``plots/``, ``results.csv`` and ``worst/`` into ``out_dir``.
 
@@ -206,8 +219,7 @@ def write_summary(plan, rows, out_dir) -> Path:
     lines += [f"{plan.n_points} points ({', and at each grid point '.join(parts)}); "
               f"{len(rows)} stored in `results.sqlite` (also `results.csv`). "
               f"Definition hash `{plan.hash[:12]}`.", "",
-              "The plant takes the varied `arm.*` values; the controller keeps the nominal "
-              "model (`controller.model`).", "",
+              _design_text(plan), "",
               "| setting | varied as |", "| --- | --- |", *_how(plan), ""]
     counts = {s: sum(r.status == s for r in rows) for s in ("ok", "diverged", "error")}
     lines += ["| status | runs |", "| --- | ---: |",
