@@ -93,7 +93,7 @@ def test_bad_coefficients_and_a_sine_are_refused_in_one_line(model):
         design_rig(model, sensors, TASK, coefficients=np.zeros(n - 1))
     with pytest.raises(fa.ConfigError, match=msg.format(n, n)):
         design_rig(model, sensors, TASK, coefficients=np.full(n, np.nan))
-    with pytest.raises(fa.ConfigError, match="plan = 'closed_loop' is for a rest-to-rest"):
+    with pytest.raises(fa.ConfigError, match="plan = 'closed_loop' is for a move"):
         closed_loop_plan(model, sensors, RigTask.sine())
     with pytest.raises(fa.ConfigError, match="plan = 'x' is not allowed"):
         rig_controller(model, sensors, TASK, plan="x")

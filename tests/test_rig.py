@@ -273,8 +273,8 @@ def test_rig_settings_are_checked_and_filled_in():
         with pytest.raises(fa.ConfigError, match=msg):
             resolve(_raw(**bad))
     raw = _raw()
-    raw["reference"] = {"type": "csv", "file": "x.csv"}
-    with pytest.raises(fa.ConfigError, match="reference.type = 'csv' cannot be planned"):
+    raw["reference"] = {"type": "none"}
+    with pytest.raises(fa.ConfigError, match="reference.type = 'none' cannot be planned"):
         resolve(raw)
     with pytest.raises(fa.ConfigError, match="controller.rig is only allowed"):
         resolve({"controller": {"type": "pd", "rig": {}}})

@@ -15,7 +15,11 @@ separate object with a narrow interface, are re-exported here:
   :func:`design_flexible`, the documented design rules for the full flexible plant;
 * :func:`simulate` with :class:`FlexiblePlant` / :class:`RigidPlant`, :class:`ETD4` /
   :class:`RK4`,
-  :class:`Recorder`, :class:`Sensor`, :class:`Disturbance`.
+  :class:`Recorder`, :class:`Sensor`, :class:`Disturbance`;
+* the rig controller, from the rig's own sensors (:class:`SensorSet`): a task
+  (:class:`RigTask`: a sine, a move, a sequence of moves, a given path), its rules
+  (:class:`RigRules`), and :func:`rig_controller`, the design flexarm runs
+  (``docs/rig.md``).
 """
 
 from ._version import __version__
@@ -25,6 +29,7 @@ from .arm import (
     ArmModel,
     ArmParameters,
     ModeSet,
+    SensorSet,
     StateLayout,
     clamped_mass_modes,
     frequency_function,
@@ -39,6 +44,7 @@ from .control import (
     FastFeedback,
     FlexibleDesign,
     FuzzySMC,
+    MoveSequence,
     NoReference,
     OpenLoop,
     Quintic,
@@ -50,6 +56,7 @@ from .control import (
     fast_lqr,
     fuzzy_delta_rho,
 )
+from .control.rig import RigRules, RigTask
 from .errors import ConfigError, DesignError, FlexarmError, SimulationDiverged
 from .sim import (
     ETD4,
@@ -62,13 +69,15 @@ from .sim import (
     SimulationResult,
     simulate,
 )
+from .sim.closed_loop_plan import rig_controller
 
 __all__ = [
     "ArmParameters", "TABLE_I", "ModeSet", "clamped_mass_modes", "pinned_modes",
     "frequency_function", "ArmModel", "StateLayout", "NONLINEARITIES",
     "SingularPerturbation", "controllable", "SMC", "FuzzySMC", "PD", "ComputedTorque",
     "OpenLoop", "FastFeedback", "Composite", "fast_lqr", "fuzzy_delta_rho",
-    "PAPER_FAST_GAIN", "Sine", "Quintic", "TableReference", "NoReference", "FlexiblePlant",
+    "PAPER_FAST_GAIN", "Sine", "Quintic", "MoveSequence", "TableReference", "NoReference",
+    "FlexiblePlant", "SensorSet", "RigTask", "RigRules", "rig_controller",
     "RigidPlant", "Disturbance", "RK4", "ETD4", "Recorder", "Sensor", "SimulationResult",
     "simulate",
     "ConfigError", "DesignError", "FlexarmError", "SimulationDiverged", "FlexibleDesign",

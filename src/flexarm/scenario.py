@@ -23,6 +23,7 @@ from .control import (
     ComputedTorque,
     FastFeedback,
     FuzzySMC,
+    MoveSequence,
     NoReference,
     OpenLoop,
     Quintic,
@@ -92,7 +93,7 @@ SIM_KEYS = {
     "seed": (_INT, 0, 0, 2**63 - 1),
 }
 REF_KEYS = {
-    "type": (_STR, "none", ("none", "sine", "quintic", "csv"), None),
+    "type": (_STR, "none", ("none", "sine", "quintic", "sequence", "csv"), None),
     "amplitude": (_NUM, 2.0, -1e4, 1e4),
     "frequency": (_NUM, 1.0, 0.0, 1e4),
     "phase": (_NUM, 0.0, -1e4, 1e4),
@@ -101,10 +102,16 @@ REF_KEYS = {
     "end": (_NUM, 1.0, -1e4, 1e4),
     "t0": (_NUM, 0.0, 0.0, 1e5),
     "move_duration": (_NUM, 1.0, 0.0, 1e5),
+    # a sequence of quintic moves: N + 1 angles (rad), N durations and N - 1 holds (s; one
+    # number is taken for all)
+    "waypoints": (_LIST, [0.0, 1.0], None, None),
+    "move_durations": (_LIST, [1.0], None, None),
+    "holds": (_LIST, [], None, None),
     "file": (_STR, "", None, None),
 }
 REF_USED = {"none": (), "sine": ("amplitude", "frequency", "phase", "offset"),
-            "quintic": ("start", "end", "t0", "move_duration"), "csv": ("file",)}
+            "quintic": ("start", "end", "t0", "move_duration"),
+            "sequence": ("waypoints", "move_durations", "holds", "t0"), "csv": ("file",)}
 DIST_KEYS = {
     "amplitude": (_NUM, 0.0, -1e6, 1e6),
     "frequency": (_NUM, 1.0, 0.0, 1e6),
@@ -167,7 +174,7 @@ RIG_KEYS = {
 }
 #: the keys every rig run's metrics.json carries (None where the task has none)
 RIG_METRICS = ("max_abs_error_deg", "tip_vibration_mm", "residual_tip_mm", "hub_error_deg",
-               "max_abs_torque_Nm", "torque_tv_per_s")
+               "tip_deviation_mm", "max_abs_torque_Nm", "torque_tv_per_s")
 METRIC_KEYS = {"settle_time": (_NUM, 1.0, 0.0, 1e5),
                "residual_delay": (_NUM, 0.5, 0.0, 1e5),
                "settling_band": (_NUM, 0.02, 0.0, 1.0),
@@ -404,11 +411,12 @@ def _resolve_controller(craw, base_dir, out):
                               f"payload_max = {hi:g} are out of range: need "
                               "0 <= payload_min <= payload_max, payload_max > 0 (kg)")
         rtype = out["reference"]["type"]
-        if rtype not in ("sine", "quintic"):
+        if rtype not in ("sine", "quintic", "sequence", "csv"):
             raise ConfigError(f"reference.type = {rtype!r} cannot be planned for "
                               "controller.type = 'rig': it needs a sine (started from rest "
-                              "onto its periodic orbit) or a quintic (a planned rest-to-rest "
-                              "move between the same angles in the same time)")
+                              "onto its periodic orbit), a quintic or a sequence (planned "
+                              "rest-to-rest moves between the same angles in the same "
+                              "times) or a csv path (from rest to rest)")
     if typ == "statespace":
         if not res["file"]:
             raise ConfigError("controller.file must name a .npz with the arrays A, B, C, D "
@@ -492,7 +500,8 @@ class Scenario:
         if info is not None:       # the rig's design: the derived settings of its rules
             for k in RIG_METRICS:
                 out.setdefault(k, None)
-            out["design"] = dict(info)
+            # the private entries are the design's working arrays, not its settings
+            out["design"] = {k: v for k, v in info.items() if not k.startswith("_")}
         return out
 
 
@@ -504,7 +513,19 @@ def _reference(ref):
         return Quintic(ref["start"], ref["end"], ref["t0"], ref["move_duration"])
     if typ == "csv":
         return TableReference.from_csv(ref["file"])
+    if typ == "sequence":
+        return MoveSequence(*_sequence(ref))
     return NoReference()
+
+
+def _sequence(ref):
+    """(waypoints, move_durations, holds, t0) of a [reference] sequence: one duration or
+    hold stands for all."""
+    n = len(ref["waypoints"]) - 1
+    md, hd = ref["move_durations"], ref["holds"]
+    md = md * n if len(md) == 1 and n > 1 else md
+    hd = hd * (n - 1) if len(hd) == 1 and n > 2 else hd
+    return tuple(ref["waypoints"]), tuple(md), tuple(hd), ref["t0"]
 
 
 def _slow(typ, s, model, reference, Ts, limit):
@@ -534,6 +555,13 @@ def _rig(c, ref, duration, cmodel, sensor):
     if ref["type"] == "sine":
         task = RigTask.sine(ref["amplitude"], ref["frequency"], duration, ref["phase"],
                             ref["offset"])
+    elif ref["type"] == "sequence":
+        w, md, hd, t0 = _sequence(ref)
+        task = RigTask.sequence(w, md, hd, t0, duration)
+    elif ref["type"] == "csv":
+        table = TableReference.from_csv(ref["file"]).table
+        task = RigTask.path(table[:, 0], table[:, 1], duration,
+                            label=f"reference.file = {ref['file']!r}")
     else:
         task = RigTask.rest_to_rest(ref["start"], ref["end"], ref["t0"],
                                     ref["move_duration"], duration)

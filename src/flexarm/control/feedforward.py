@@ -50,13 +50,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.polynomial.legendre as leg
+from scipy.interpolate import make_interp_spline
 
 from ..errors import ConfigError, DesignError
 from . import plan_kernel
 from .design import RIG_TORQUE_LIMIT
 from .lti import Feedforward
 
-__all__ = ["SinePath", "ConstantPath", "PolyPiece", "PiecewisePath", "HoldCompensated",
+__all__ = ["SinePath", "ConstantPath", "PolyPiece", "PiecewisePath", "SamplePath",
+           "HoldCompensated",
            "path_from_reference", "HubDrivenBeam", "FeedforwardPlan", "inverse_dynamics",
            "Orbit", "periodic_orbit", "TORQUE_LIMIT"]
 
@@ -168,6 +170,47 @@ class PiecewisePath:
 
     def describe(self):
         return self.label or " then ".join(p.describe() for p in self.pieces)
+
+
+class SamplePath:
+    """A hub path through samples (t_k, theta_k), from rest to rest: the degree-9
+    interpolating spline whose rate, acceleration, jerk and snap vanish at both ends (C^4
+    against the holds before and after, as the inverse dynamics needs: the torque holds
+    theta^(4) through the gear twist), the end angles held outside.
+
+    The samples must be increasing in time, at least 3, finite; ``label`` names the path in
+    messages (e.g. the CSV file it came from)."""
+
+    breaks = ()
+    period = None
+
+    def __init__(self, t, theta, label=""):
+        t = np.asarray(t, float)
+        th = np.asarray(theta, float)
+        what = label or "the path"
+        if t.ndim != 1 or t.shape != th.shape or t.size < 3:
+            raise ConfigError(f"{what}: give at least 3 samples of t and theta, as columns")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(th))):
+            raise ConfigError(f"{what}: t and theta must be finite")
+        if not np.all(np.diff(t) > 0):
+            raise ConfigError(f"{what}: t must increase from sample to sample")
+        rest = [(k, 0.0) for k in range(1, JET_ORDER + 1)]
+        self.spline = make_interp_spline(t, th, k=2 * JET_ORDER + 1, bc_type=(rest, rest))
+        self.t0, self.t1 = float(t[0]), float(t[-1])
+        self.label = label
+        self.n_samples = t.size
+
+    def jet(self, t, order=JET_ORDER):
+        t = np.atleast_1d(np.asarray(t, float))
+        tc = np.clip(t, self.t0, self.t1)
+        inside = (t >= self.t0) & (t <= self.t1)
+        out = np.array([self.spline(tc, nu=k) for k in range(order + 1)])
+        out[1:, ~inside] = 0.0
+        return out
+
+    def describe(self):
+        return self.label or (f"path through {self.n_samples} samples on "
+                              f"[{self.t0:g}, {self.t1:g}] s")
 
 
 class HoldCompensated:

@@ -11,8 +11,8 @@ import numpy as np
 from ..errors import ConfigError
 from .kernel import REF_NONE, REF_QUINTIC, REF_SINE, REF_TABLE, reference_value
 
-__all__ = ["Reference", "Sine", "Quintic", "TableReference", "NoReference",
-           "PlannedReference"]
+__all__ = ["Reference", "Sine", "Quintic", "MoveSequence", "TableReference", "NoReference",
+           "PlannedReference", "move_starts"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,76 @@ class Quintic(Reference):
         return self.t0 + self.duration
 
 
+def move_starts(t0: float, durations, holds) -> list[float]:
+    """The start time of each move of a sequence: move i lasts ``durations[i]`` s and is
+    followed by a hold of ``holds[i]`` s."""
+    out, t = [], float(t0)
+    for i, T in enumerate(durations):
+        out.append(t)
+        t += float(T) + (float(holds[i]) if i < len(holds) else 0.0)
+    return out
+
+
+@dataclass(frozen=True)
+class MoveSequence(Reference):
+    """Quintic rest-to-rest moves through ``waypoints`` (rad), move i lasting
+    ``move_durations[i]`` s, held ``holds[i]`` s before the next, from ``t0``; tabulated at
+    ``dt`` for the compiled reference (a rig controller plans its own path through the
+    same moves, :class:`flexarm.control.rig.RigTask`)."""
+
+    waypoints: tuple = (0.0, 1.0)
+    move_durations: tuple = (1.0,)
+    holds: tuple = ()
+    t0: float = 0.0
+    dt: float = 1e-3
+
+    def __post_init__(self):
+        n = len(self.waypoints) - 1
+        if n < 1 or len(self.move_durations) != n or len(self.holds) != n - 1:
+            raise ConfigError(f"reference.waypoints ({len(self.waypoints)} angles), "
+                              f"move_durations ({len(self.move_durations)}) and holds "
+                              f"({len(self.holds)}): need N + 1 angles, N durations and "
+                              "N - 1 holds for N >= 1 moves")
+        if not all(T > 0 for T in self.move_durations):
+            raise ConfigError(f"reference.move_durations = {list(self.move_durations)} is "
+                              "out of range: each must be > 0 (s)")
+        if not all(h >= 0 for h in self.holds):
+            raise ConfigError(f"reference.holds = {list(self.holds)} is out of range: each "
+                              "must be >= 0 (s)")
+
+    @property
+    def move_times(self) -> tuple:
+        starts = move_starts(self.t0, self.move_durations, self.holds)
+        return tuple((t, t + T) for t, T in zip(starts, self.move_durations, strict=True))
+
+    @property
+    def start(self) -> float:
+        return float(self.waypoints[0])
+
+    @property
+    def end(self) -> float:
+        return float(self.waypoints[-1])
+
+    @property
+    def move_end(self) -> float:
+        return self.move_times[-1][1]
+
+    def kernel(self):
+        t = np.arange(0.0, self.move_end + self.dt, self.dt)
+        r = np.full(t.size, self.start)
+        dr = np.zeros(t.size)
+        ddr = np.zeros(t.size)
+        legs = zip(self.waypoints[:-1], self.waypoints[1:], strict=True)
+        for (a, b), (ts, te) in zip(legs, self.move_times, strict=True):
+            T = te - ts
+            s = np.clip((t - ts) / T, 0.0, 1.0)
+            on = (t >= ts) & (t <= te)
+            r[t >= ts] = a + (b - a) * (10 * s**3 - 15 * s**4 + 6 * s**5)[t >= ts]
+            dr[on] = ((b - a) / T * (30 * s**2 - 60 * s**3 + 30 * s**4))[on]
+            ddr[on] = ((b - a) / T**2 * (60 * s - 180 * s**2 + 120 * s**3))[on]
+        return np.array([REF_TABLE, 0.0, 0.0, 0.0, 0.0]), np.column_stack([t, r, dr, ddr])
+
+
 @dataclass(frozen=True)
 class TableReference(Reference):
     """Tabulated reference, linearly interpolated; derivatives by finite differences if absent."""
@@ -114,13 +184,21 @@ class PlannedReference(TableReference):
     """A planned hub path (a feedforward plan's), tabulated at the controller's samples.
 
     For a rest-to-rest move ``start``, ``end`` (rad) and ``t_move_end`` (s) make the
-    rest-to-rest metrics apply; ``sine`` names the periodic reference the plan joins.
+    rest-to-rest metrics apply (``move_times`` for a sequence of moves); ``sine`` names
+    the periodic reference the plan joins.
     """
 
     start: float | None = None
     end: float | None = None
     t_move_end: float | None = None
     sine: Sine | None = None
+    #: a sequence's moves, (start time, end time) each: the metrics take the residual
+    #: after every move, up to the next one's start
+    move_times: tuple | None = None
+    #: a move's planned tip deflection (m) at the samples k planned_dt, held after the
+    #: last: the metrics measure the run's tip against it
+    planned_tip: np.ndarray | None = field(default=None, repr=False, compare=False)
+    planned_dt: float | None = None
 
     @classmethod
     def from_path(cls, path, t, source: str = "", **kw) -> PlannedReference:

@@ -89,7 +89,7 @@ from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
 from .reference_shift import plug_in_resonators
-from .references import PlannedReference, Sine
+from .references import MoveSequence, PlannedReference, Sine, move_starts
 
 __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
            "REFERENCE_STATES", "FEEDBACKS", "LINK_NOISE_RULES"]
@@ -104,11 +104,27 @@ AUTO_MOVE = "a move: the servo has no internal model to hold it"
 PAYLOAD_SPREAD = 0.25
 
 
+TASK_KINDS = ("sine", "rest_to_rest", "sequence", "path")
+
+
 @dataclass(frozen=True)
 class RigTask:
-    """What the arm must do: ``kind`` "sine" (amplitude rad, frequency Hz, phase rad,
-    offset rad: theta* = offset + amplitude sin(2 pi frequency t + phase), joined from rest
-    at 0) or "rest_to_rest" (start, end rad; t0, move_duration s), over ``duration`` s."""
+    """What the arm must do, over ``duration`` s.
+
+    ``kind``:
+
+    * "sine": theta* = offset + amplitude sin(2 pi frequency t + phase) (rad, Hz), joined
+      from rest at 0 (:meth:`sine`);
+    * "rest_to_rest": from ``start`` to ``end`` (rad) in ``move_duration`` s from ``t0``
+      (:meth:`rest_to_rest`);
+    * "sequence": rest-to-rest moves through ``waypoints`` (rad), move i lasting
+      ``move_durations[i]`` s, the hub held ``holds[i]`` s between moves i and i + 1,
+      from ``t0`` (:meth:`sequence`);
+    * "path": a given smooth path from rest to rest through ``samples`` ((t...), (theta...)),
+      e.g. a CSV file's, the beam's vibration at its end suppressed (:meth:`path`).
+
+    Every kind but the sine is a *move*: it ends at rest, at :attr:`move_end`.
+    """
 
     kind: str
     duration: float = 5.0
@@ -120,14 +136,25 @@ class RigTask:
     move_duration: float = 1.0
     phase: float = 0.0
     offset: float = 0.0
+    waypoints: tuple = ()
+    move_durations: tuple = ()
+    holds: tuple = ()
+    samples: tuple = ()
+    label: str = ""
 
     def __post_init__(self):
-        if self.kind not in ("sine", "rest_to_rest"):
-            raise ConfigError(f"rig task {self.kind!r} is not known; choose sine or "
-                              "rest_to_rest")
+        if self.kind not in TASK_KINDS:
+            raise ConfigError(f"rig task {self.kind!r} is not known; choose one of "
+                              + ", ".join(TASK_KINDS))
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ConfigError(f"simulation.duration = {self.duration} is out of range: must "
                               "be > 0 (s)")
+        if self.kind == "sequence":
+            # the same moves as the reference of that name: its checks
+            MoveSequence(self.waypoints, self.move_durations, self.holds, self.t0)
+        if self.kind != "sine" and self.move_end > self.duration:
+            raise ConfigError(f"simulation.duration = {self.duration:g} s ends before the "
+                              f"move does ({self.move_end:g} s)")
 
     @classmethod
     def sine(cls, amplitude=2.0, frequency=1.0, duration=5.0, phase=0.0, offset=0.0
@@ -146,8 +173,55 @@ class RigTask:
         return cls("rest_to_rest", float(duration), start=float(start), end=float(end),
                    t0=float(t0), move_duration=float(move_duration))
 
+    @classmethod
+    def sequence(cls, waypoints, move_durations, holds, t0=0.0, duration=None) -> RigTask:
+        """Moves through ``waypoints``; ``move_durations`` and ``holds`` may be one number
+        for all.  ``duration`` defaults to the last move's end + 2.5 s (the settle time
+        and the residual window)."""
+        w = tuple(float(v) for v in waypoints)
+        n = max(len(w) - 1, 0)
+        md = np.broadcast_to(np.asarray(move_durations, float), (n,))
+        hd = np.broadcast_to(np.asarray(holds, float), (max(n - 1, 0),))
+        md, hd = tuple(float(v) for v in md), tuple(float(v) for v in hd)
+        end = float(t0) + sum(md) + sum(hd)
+        return cls("sequence", float(end + 2.5 if duration is None else duration),
+                   start=w[0] if w else 0.0, end=w[-1] if w else 0.0, t0=float(t0),
+                   waypoints=w, move_durations=md, holds=hd)
+
+    @classmethod
+    def path(cls, t, theta, duration=None, label="") -> RigTask:
+        """A given path through the samples (t_k, theta_k) (a CSV file's), from rest to
+        rest; ``duration`` defaults to its end + 2.5 s."""
+        t = tuple(float(v) for v in t)
+        th = tuple(float(v) for v in theta)
+        if len(t) < 3 or len(t) != len(th):
+            raise ConfigError(f"{label or 'reference.file'}: give at least 3 samples of t "
+                              "and theta")
+        return cls("path", float(t[-1] + 2.5 if duration is None else duration),
+                   start=th[0], end=th[-1], t0=t[0], move_duration=t[-1] - t[0],
+                   samples=(t, th), label=str(label))
+
+    @property
+    def is_move(self) -> bool:
+        """A task that ends at rest (every kind but the sine)."""
+        return self.kind != "sine"
+
+    @property
+    def moves(self) -> list:
+        """(start angle, end angle, start time, duration) of each move."""
+        if self.kind == "sequence":
+            starts = move_starts(self.t0, self.move_durations, self.holds)
+            return [(self.waypoints[i], self.waypoints[i + 1], t, T)
+                    for i, (t, T) in enumerate(zip(starts, self.move_durations, strict=True))]
+        if self.kind in ("rest_to_rest", "path"):
+            return [(self.start, self.end, self.t0, self.move_duration)]
+        return []
+
     @property
     def move_end(self) -> float:
+        if self.kind == "sequence":
+            a, b, t, T = self.moves[-1]
+            return t + T
         return self.t0 + self.move_duration
 
 
@@ -269,20 +343,34 @@ def _tables(model, path, task: RigTask, rules: RigRules, margin):
         # after the move the table is zero and the reference at rest: it holds its last row
         length = task.move_end + 0.5
         t_ref = Ts * np.arange(round(length / Ts) + 1)
-        ref = PlannedReference.from_path(path, t_ref, "planned rest-to-rest move",
-                                         start=task.start, end=task.end,
-                                         t_move_end=task.move_end)
+        what = {"rest_to_rest": "planned rest-to-rest move",
+                "sequence": "planned sequence of moves",
+                "path": "given path, its vibration suppressed"}[task.kind]
+        times = (tuple((t0, t0 + T) for _, _, t0, T in task.moves)
+                 if task.kind == "sequence" else None)
+        ref = PlannedReference.from_path(path, t_ref, what, start=task.start, end=task.end,
+                                         t_move_end=task.move_end, move_times=times)
     limit = rules.torque_limit
     tab = ff.inverse_dynamics(model, path, length, Ts, torque_limit=limit,
                               margin=margin if limit else 0.0)
+    if task.is_move:
+        # the beam's planned deflection, which a move's run is measured against
+        ref = replace(ref, planned_tip=np.asarray(model.tip_deflection(tab.x)),
+                      planned_dt=Ts)
     return tab, ref
 
 
 def with_coefficients(path, coefficients):
-    """The planned path with its transition's correction coefficients replaced."""
+    """The planned path with its transitions' correction coefficients replaced (the
+    transitions' in order, one after the other)."""
     pieces = list(path.pieces)
-    i = next(i for i, p in enumerate(pieces) if isinstance(p, tr.SplineTransition))
-    pieces[i] = pieces[i].with_coefficients(coefficients)
+    c = np.asarray(coefficients, float)
+    j = 0
+    for i, p in enumerate(pieces):
+        if isinstance(p, tr.SplineTransition):
+            n = p.D.shape[1]
+            pieces[i] = p.with_coefficients(c[j:j + n])
+            j += n
     return ff.PiecewisePath(path.breaks, pieces, label=path.label)
 
 
@@ -313,12 +401,26 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
         models = [model]
     else:
         lo, hi = rules.payload_range
-        k = rules.payload_models
+        # a given path is the user's: the correction that stills the beam is held to the
+        # least change of it, on the nominal payload alone (robust over the range it
+        # swung the hub 0.2 rad off a 1 rad, 4 s path); the feedback damps the rest
+        k = 1 if task.kind == "path" else rules.payload_models
         pay = [params.tip_mass] if k == 1 else [float(m) for m in
                                                 tr.chebyshev_payloads(lo, hi, k)]
         models = [model.with_params(tip_mass=m) for m in pay]
-        plan = tr.rest_to_rest(models, task.start, task.end, task.t0, task.move_duration,
-                               nominal=model, torque=limit - margin if limit else None)
+        torque = limit - margin if limit else None
+        if task.kind == "path":
+            t, th = task.samples
+            given = ff.SamplePath(t, th, task.label)
+            plan = tr.suppress_vibration(models, given, t[0], t[-1], nominal=model,
+                                         label=task.label)
+        elif task.kind == "sequence":
+            moves = task.moves
+            plan = tr.plan_moves(models, task.waypoints, [m[2] for m in moves],
+                                 [m[3] for m in moves], nominal=model, torque=torque)
+        else:
+            plan = tr.rest_to_rest(models, task.start, task.end, task.t0,
+                                   task.move_duration, nominal=model, torque=torque)
     tab, ref = _tables(model, plan.path, task, rules, margin)
     # the plan is only as good as its model: say which it was (by default the controller's
     # model is the plant's default, "elastica", the most accurate of flexarm's links)
@@ -331,6 +433,7 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
             "payload_range_kg": [float(v) for v in rules.payload_range],
             "plan_coefficients": [float(v) for v in plan.coefficients],
             "plan_jerk_norm": plan.jerk_norm,
+            "plan_path_deviation_rad": plan.path_deviation,
             # private (not in the settings): the closed-loop plan searches along them
             "_plan_jerk_directions": plan.jerk_directions,
             "torque_margin_Nm": float(margin), "plan_seconds": time.perf_counter() - tic}
@@ -629,9 +732,7 @@ def _law_tables(feedback, model, x_ref, z_ref, tau, ref):
     xr[:, 0], xr[:, nd] = N * x_ref[:, 1], N * x_ref[:, nd + 1]
     tab_ref = ref.table.copy()
     tab_ref[:, 3] = 0.0
-    law_ref = PlannedReference(tab_ref, ref.source + " (law: no acceleration term)",
-                               start=ref.start, end=ref.end, t_move_end=ref.t_move_end,
-                               sine=ref.sine)
+    law_ref = replace(ref, table=tab_ref, source=ref.source + " (law: no acceleration term)")
     return (tau, xr, z_ref), law_ref
 
 
@@ -674,7 +775,7 @@ def _shared_design(params, n_modes, nonlinearity, sensors, task: RigTask, rules:
         floor = (max(rules.robust_damping, 0.0) if rules.link_noise == "robust_undamped"
                  else None)
         # a move must also settle: its ring decays by e within the settle time
-        settle = 1.0 / rules.settle_time if task.kind == "rest_to_rest" else None
+        settle = 1.0 / rules.settle_time if task.is_move else None
         S_F, link_measure = _smallest(_robust_measure(em0, reg, hub, delay, g_aw,
                                                       robustness_plants(model, rules), Ts,
                                                       floor, settle, reg.band), 1.0)

@@ -82,7 +82,7 @@ from .move_bound import least_peak_torque, shortest_move
 
 __all__ = ["SplineTransition", "TransitionPlan", "plan_transition", "rest_to_rest",
            "start_from_rest", "chebyshev_payloads", "PLAN_TOLERANCE", "linear_transition",
-           "shortest_planned_move", "SPEED_FRACTION"]
+           "shortest_planned_move", "plan_moves", "suppress_vibration", "SPEED_FRACTION"]
 
 #: largest tip amplitude (m) a plan may leave in a design model: 1 um, 1/20 of the
 #: tightest vibration requirement of the rig's tasks (0.02 mm)
@@ -104,8 +104,10 @@ SPEED_FRACTION = 1.0 / 3.0
 
 
 class SplineTransition:
-    """theta(t) = base(u) + theta_c(t) on [t0, t0 + T] (module docstring).
+    """theta(t) = base(t) + theta_c(t) on [t0, t0 + T] (module docstring).
 
+    ``base``: the Legendre coefficients of the Hermite base (a transition between two
+    paths), or a hub path (a given path whose vibration the correction suppresses);
     ``knots``: the degree-7 spline's knot vector; ``s0``, ``D``: the spline coefficients are
     ``s0 + D c`` (zero on the five boundary functions at each end); ``c``: the plan's
     coefficients, the linear beams' end-state changes.
@@ -116,7 +118,7 @@ class SplineTransition:
 
     def __init__(self, t0, T, base, knots, s0, D, c=None):
         self.t0, self.T = float(t0), float(T)
-        self.base = ff.PolyPiece(t0, T, base)
+        self.base = base if hasattr(base, "jet") else ff.PolyPiece(t0, T, base)
         self.knots = np.asarray(knots, float)
         self.s0 = np.asarray(s0, float)
         self.D = np.asarray(D, float)
@@ -171,6 +173,8 @@ class TransitionPlan:
     #: modes above all), and the plan's own jerk norm
     jerk_directions: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     jerk_norm: float = 0.0
+    #: a given path's plan: the largest change the correction makes to it (rad)
+    path_deviation: float = 0.0
 
 
 def chebyshev_payloads(lo, hi, k):
@@ -281,10 +285,14 @@ class LinearTransition:
         return float(np.abs(self.tau0 + self.tau_D @ c).max())
 
 
-def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None
+def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None, base=None
                       ) -> LinearTransition:
     """The planned transition family on the linear beams of ``models`` (the design
-    payloads), its torque on ``nominal`` (default: the middle design model)."""
+    payloads), its torque on ``nominal`` (default: the middle design model).  ``base``: a
+    hub path to correct on [ta, tb] instead of the Hermite polynomial between the
+    neighbouring paths (it must meet their jets at both ends itself); the jerk minimised
+    is then the correction's alone (the given path is the user's, not the planner's to
+    smooth), else the whole path's."""
     models = _check_models(models)
     nominal = models[len(models) // 2] if nominal is None else nominal
     T = float(tb - ta)
@@ -307,9 +315,12 @@ def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None
     A[np.isnan(A)] = 0.0
     # the rigid end conditions: theta_c(tb) = dtheta_c(tb) = 0
     E_rig = np.vstack([basis.antiderivative(2)(tb), basis.antiderivative(1)(tb)])
-    base = _hermite_legendre(start_piece.jet(ta, ff.JET_ORDER)[:, 0],
-                                end_piece.jet(tb, ff.JET_ORDER)[:, 0], T)
-    a_base = ff.PolyPiece(ta, T, base).jet(t, 2)[2]
+    given = base is not None
+    if not given:
+        base = _hermite_legendre(start_piece.jet(ta, ff.JET_ORDER)[:, 0],
+                                 end_piece.jet(tb, ff.JET_ORDER)[:, 0], T)
+    base_path = base if hasattr(base, "jet") else ff.PolyPiece(ta, T, base)
+    a_base = base_path.jet(t, 2)[2]
     # the beam's end states of every design model, per coefficient and for the base
     rows, r0 = [], []
     for m in models:
@@ -324,7 +335,7 @@ def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None
     jerk = basis.derivative(1)(t)
     jerk[np.isnan(jerk)] = 0.0
     P = jerk * np.sqrt(q)[:, None]
-    p0 = ff.PolyPiece(ta, T, base).jet(t, 3)[3] * np.sqrt(q)
+    p0 = (np.zeros(G) if given else base_path.jet(t, 3)[3]) * np.sqrt(q)
     Xn = _propagate(nominal, np.column_stack([A, a_base]), hg)
     tau = _torque(nominal, np.column_stack([A, a_base]), Xn)
     # KKT of min |P s + p0|^2 s.t. E s = f: scaled so that its blocks are comparable
@@ -389,14 +400,16 @@ def _levenberg_marquardt(R, n_c, fd_steps, tipw, objective, tol, max_iter):
     Returns (c, r, steps)."""
     eps = 0.1 * tol
     tau0, tau_D = objective
-    scale = max(np.linalg.norm(tau0), 1e-300)
+    c = np.zeros(n_c)
+    r = R(c)
+    # the c = 0 path's jerk, or (a given path, whose own jerk is not counted) that of the
+    # linear beams' solution
+    scale = max(np.linalg.norm(tau0), np.linalg.norm(tau0 - tau_D @ r), 1e-300)
     Jt = tau_D / scale
 
     def g(c, r):
         return np.concatenate([tipw * r / eps, (tau0 + tau_D @ c) / scale])
 
-    c = np.zeros(n_c)
-    r = R(c)
     cost = float(g(c, r) @ g(c, r))
     J = np.eye(n_c)
     lam, fresh, it, refreshed = 1e-6, False, 0, 0
@@ -606,4 +619,61 @@ def start_from_rest(models, reference, t_join=None, theta0=0.0, orbits=None
     plan = plan_transition(models, ff.ConstantPath(theta0), path_ref, 0.0, t_join, targets,
                            f"start from rest onto the {path_ref.describe()}")
     plan.orbits = orbits
+    return plan
+
+
+def plan_moves(models, waypoints, starts, durations, nominal=None, torque=None
+               ) -> TransitionPlan:
+    """Rest-to-rest moves between ``waypoints`` (rad), move i on [starts[i], starts[i] +
+    durations[i]], the hub held between them: each move planned by :func:`rest_to_rest`,
+    so that every design model's beam is at rest at each move's end and the moves do not
+    pass vibration on to each other.  The plan's coefficients are the moves' in order."""
+    models = _check_models(models)
+    nominal = models[len(models) // 2] if nominal is None else nominal
+    plans = [rest_to_rest(models, a, b, t0, T, nominal, torque) for a, b, t0, T in
+             zip(waypoints[:-1], waypoints[1:], starts, durations, strict=True)]
+    pieces, breaks = [ff.ConstantPath(waypoints[0])], []
+    for p, b in zip(plans, waypoints[1:], strict=True):
+        pieces += [p.path.pieces[1], ff.ConstantPath(b)]
+        breaks += [p.t_start, p.t_end]
+    if np.any(np.diff(breaks) < 0):
+        raise ConfigError("reference.holds must be >= 0 (s): the moves overlap")
+    label = (f"sequence of {len(plans)} moves through {', '.join(f'{w:g}' for w in waypoints)}"
+             " rad")
+    path = ff.PiecewisePath(breaks, pieces, label=label)
+    return TransitionPlan(
+        path, plans[0].t_start, plans[-1].t_end,
+        np.concatenate([p.coefficients for p in plans]), models,
+        [max(v) for v in zip(*(p.residual_tip for p in plans), strict=True)],
+        sum(p.iterations for p in plans), sum(p.seconds for p in plans),
+        linear_peak_torque=max(p.linear_peak_torque for p in plans),
+        jerk_directions=scipy.linalg.block_diag(*(p.jerk_directions for p in plans)),
+        jerk_norm=float(np.sqrt(sum(p.jerk_norm**2 for p in plans))))
+
+
+def suppress_vibration(models, path, ta, tb, nominal=None, label="") -> TransitionPlan:
+    """A given hub path on [ta, tb], from rest to rest, plus the minimum-jerk correction
+    that leaves every design model's beam at rest at tb (the path is the base of the
+    transition, :func:`linear_transition`); the hub holds its end angle after.
+
+    A correction that would swing the hub faster than :data:`SPEED_FRACTION` of the
+    first beam frequency is refused in one line (a path that excites the beam too hard
+    for its length to be made quiet by a small change)."""
+    models = _check_models(models)
+    nominal = models[len(models) // 2] if nominal is None else nominal
+    first, last = (float(path.jet(t, 0)[0, 0]) for t in (ta, tb))
+    start, end = ff.ConstantPath(first), ff.ConstantPath(last)
+    lin = linear_transition(models, start, end, ta, tb, nominal, base=path)
+    corr = lin.piece.with_coefficients(-lin.r0).jet(lin.t, 1) - path.jet(lin.t, 1)
+    speed, limit = float(np.abs(corr[1]).max()), SPEED_FRACTION * float(nominal.modes.omega[0])
+    if speed > limit:
+        raise ConfigError(f"reference.file: the path {label or path.describe()} leaves the beam "
+                          f"ringing so hard that the correction that stills it swings the hub "
+                          f"at {speed:.3g} rad/s off the path, above a third of the first beam "
+                          f"frequency ({limit:.3g} rad/s); slow the path down")
+    zeros = [np.zeros(2 * models[0].n_modes) for _ in models]
+    plan = plan_transition(models, start, end, ta, tb, zeros, label or path.describe(),
+                           nominal, linear=lin)
+    piece = plan.path.pieces[1]
+    plan.path_deviation = float(np.abs(piece.jet(lin.t, 0)[0] - path.jet(lin.t, 0)[0]).max())
     return plan

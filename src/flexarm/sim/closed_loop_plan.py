@@ -198,12 +198,14 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
 
 def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = None,
                      feedback: str = "lqg", payloads=None, max_iter: int = 6):
-    """The rig controller with its rest-to-rest path chosen on the closed loop.
+    """The rig controller with a move's path chosen on the closed loop.
 
     Parameters
     ----------
     model, sensors, task, rules, feedback
-        As :func:`flexarm.control.rig.design_rig` (the task must be a rest-to-rest move).
+        As :func:`flexarm.control.rig.design_rig`; the task must be a move: a rest-to-rest
+        move, a given path (its vibration-suppressing correction is chosen on the loop),
+        or a sequence of moves (each planned on its own, :func:`_merge`).
     payloads : sequence of float, optional
         The design payloads (kg); default ``rules.payload_models`` Chebyshev-Lobatto
         nodes of ``rules.payload_range``.
@@ -221,23 +223,55 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         (:mod:`flexarm._design_cache`; the seconds are then the original design's).
     """
     rules = (RigRules() if rules is None else rules).for_model(model)
-    if task.kind != "rest_to_rest":
-        raise ConfigError("controller.rig.plan = 'closed_loop' is for a rest-to-rest move; "
-                          "a sine's path is fixed by its periodic orbit")
+    if not task.is_move:
+        raise ConfigError("controller.rig.plan = 'closed_loop' is for a move (rest-to-rest, a "
+                          "sequence of moves or a given path); a sine's path is fixed by its "
+                          "periodic orbit")
     if payloads is None:
-        payloads = lobatto_payloads(*rules.payload_range, rules.payload_models)
+        # a given path's correction stays on the nominal payload (design_rig's rule)
+        payloads = ((model.params.tip_mass,) if task.kind == "path" else
+                    lobatto_payloads(*rules.payload_range, rules.payload_models))
     payloads = tuple(float(m) for m in payloads)
     key_sensors = replace(sensors, seed=0)
-    # the plan ends at the move (its tables then hold rest), and the design runs at the
-    # residual window's end: the run's own duration does not enter, so one design serves
-    # a move held for any time
-    key_task = replace(task, duration=task.move_end + rules.settle_time + WINDOW)
-    c, extra = _solve(model.params, model.n_modes, model.nonlinearity, key_sensors, key_task,
-                      rules, feedback, payloads, int(max_iter))
+    args = (model.params, model.n_modes, model.nonlinearity, key_sensors)
+    if task.kind == "sequence":
+        # each move planned on its own, from rest at 0 at t = 0: the arm is the same at
+        # any hub angle and the loop at any time, so a move's plan is its size's and
+        # duration's alone (and cached as such), and each leaves the loop at rest for
+        # the next
+        parts = [_solve(*args, RigTask.rest_to_rest(0.0, b - a, 0.0, T,
+                                                     T + rules.settle_time + WINDOW),
+                        rules, feedback, payloads, int(max_iter))
+                 for a, b, _, T in task.moves]
+        c = np.concatenate([p[0] for p in parts])
+        extra = _merge([p[1] for p in parts])
+    else:
+        # the plan ends with the move (its tables then hold rest), and the design runs at
+        # the residual window's end: the run's own duration does not enter, so one design
+        # serves a move held for any time
+        key_task = replace(task, duration=task.move_end + rules.settle_time + WINDOW)
+        c, extra = _solve(*args, key_task, rules, feedback, payloads, int(max_iter))
     ctrl, info = design_rig(model, sensors, task, rules, feedback, coefficients=c)
     ctrl.info.update(extra)
     info.update(extra)
     return ctrl, info
+
+
+def _merge(parts):
+    """One plan's info from its moves' (a sequence): the worst residual per payload, the
+    costs summed, and each move's own under ``plan_closed_loop_moves``."""
+    worst = [float(v) for v in np.max([p["plan_closed_loop_residual_tip_m"] for p in parts],
+                                      axis=0)]
+    worst_open = [float(v) for v in np.max([p["plan_open_loop_residual_tip_m"]
+                                            for p in parts], axis=0)]
+    return {**parts[0], "plan_closed_loop_residual_tip_m": worst,
+            "plan_open_loop_residual_tip_m": worst_open,
+            "plan_closed_loop_iterations": sum(p["plan_closed_loop_iterations"] for p in parts),
+            "plan_closed_loop_runs": sum(p["plan_closed_loop_runs"] for p in parts),
+            "plan_closed_loop_seconds": sum(p["plan_closed_loop_seconds"] for p in parts),
+            "plan_cache": ("hit" if all(p["plan_cache"] == "hit" for p in parts)
+                           else "computed"),
+            "plan_closed_loop_moves": parts}
 
 
 def rig_controller(model, sensors, task: RigTask, rules: RigRules | None = None,
@@ -250,14 +284,14 @@ def rig_controller(model, sensors, task: RigTask, rules: RigRules | None = None,
     if plan not in PLANS:
         raise ConfigError(f"controller.rig.plan = {plan!r} is not allowed; choose one of "
                           + ", ".join(PLANS))
-    if feedback == "auto" and task.kind == "rest_to_rest" and plan == "closed_loop":
+    if feedback == "auto" and task.is_move and plan == "closed_loop":
         # design_rig's "auto" rule for a move, with the closed-loop plan
         ctrl, info = closed_loop_plan(model, sensors, task, rules, "lqg")
         info["feedback_rule"] = ctrl.info["feedback_rule"] = f"auto: the LQG ({AUTO_MOVE})"
         return ctrl, info
-    if plan == "closed_loop" and task.kind == "rest_to_rest" and feedback == "lqg":
+    if plan == "closed_loop" and task.is_move and feedback == "lqg":
         return closed_loop_plan(model, sensors, task, rules, feedback)
     ctrl, info = design_rig(model, sensors, task, rules, feedback)
-    info["plan"] = "open_loop" if task.kind == "rest_to_rest" else "periodic_orbit"
+    info["plan"] = "open_loop" if task.is_move else "periodic_orbit"
     ctrl.info["plan"] = info["plan"]
     return ctrl, info

@@ -84,6 +84,22 @@ def rest_to_rest_metrics(res: SimulationResult, move_end: float, move_size: floa
     }
 
 
+def _move_windows(res: SimulationResult, times, residual_delay: float) -> list:
+    """Per move of a sequence: its residual tip (mm) and hub error (deg) from
+    ``residual_delay`` after its end to the next move's start (None where the hold is
+    shorter than that)."""
+    e = np.degrees(np.abs(res.error))
+    tip = np.abs(res.u_tip) * 1e3
+    out = []
+    for i, (_, t_end) in enumerate(times):
+        t_next = times[i + 1][0] if i + 1 < len(times) else res.t[-1] + 1.0
+        w = (res.t >= t_end + residual_delay - 1e-12) & (res.t < t_next - 1e-12)
+        out.append({"t_end_s": float(t_end),
+                    "residual_tip_mm": _finite(tip[w].max()) if w.any() else None,
+                    "hub_error_deg": _finite(e[w].max()) if w.any() else None})
+    return out
+
+
 def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) -> dict:
     """Tip vibration on a periodic task: the tip deflection minus the plant's own periodic
     forced deflection under exact hub tracking, max over t >= settle_time, mm.
@@ -158,7 +174,10 @@ def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,
     """All metrics of one run, with its status.
 
     A rest-to-rest reference adds ``rest_to_rest`` (and its ``residual_tip_mm`` and
-    ``hub_error_deg`` at the top level); with ``with_tip_vibration``, a periodic reference
+    ``hub_error_deg`` at the top level; a sequence's worst over its moves, each move's in
+    ``rest_to_rest["moves"]``); a planned move's reference (the rig controller's) adds
+    ``tip_deviation_mm``, the tip against the planned deflection for t >= settle_time;
+    with ``with_tip_vibration``, a periodic reference
     on the flexible plant adds :func:`tip_vibration` (it computes the plant's periodic
     orbit: about 0.4 s at n = 2).
     """
@@ -173,6 +192,23 @@ def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,
         out["rest_to_rest"] = r2r
         out["residual_tip_mm"] = r2r["residual_tip_mm"]
         out["hub_error_deg"] = r2r["hub_error_deg"]
+        planned = getattr(reference, "planned_tip", None)
+        if planned is not None and res.plant == "flexible":
+            # the tip against the beam's planned deflection, from the settle time on
+            k = np.clip(np.round(res.t / reference.planned_dt).astype(int), 0,
+                        planned.size - 1)
+            w = res.t >= settle_time
+            dev = np.abs(res.u_tip - planned[k])[w] * 1e3
+            out["tip_deviation_mm"] = _finite(dev.max()) if dev.size else None
+        times = getattr(reference, "move_times", None)
+        if times:
+            # a sequence: the residual after each move too, up to the next one's start
+            moves = _move_windows(res, times, residual_delay)
+            r2r["moves"] = moves
+            for k in ("residual_tip_mm", "hub_error_deg"):
+                vals = [m[k] for m in moves if m[k] is not None] + [out[k]]
+                vals = [v for v in vals if v is not None]
+                out[k] = max(vals) if vals else None
     elif with_tip_vibration and res.success and res.plant == "flexible":
         # a sine, or a planned path that joins one (the rig's start from rest)
         sine = reference if type(reference).__name__ == "Sine" else getattr(
