@@ -10,11 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 
-from flexarm.reproduce.family import family_cases, run_case
+from flexarm.reproduce.family import describe_arm, describe_task, family_cases, run_case
 
 
 def fmt(v):
-    return f"{v:.3g}" if isinstance(v, float) else v
+    return f"{v:.2g}" if isinstance(v, float) else v
 
 
 def main(argv=None):
@@ -24,17 +24,21 @@ def main(argv=None):
     ap.add_argument("--json", help="write every result to this file")
     args = ap.parse_args(argv)
     out = []
+    print("| case | arm | task | feedback | design [s] | result | status |")
+    print("|---|---|---|---|---|---|---|")
     for case in family_cases(args.seed, args.n):
         r = run_case(case)
-        arm = ", ".join(f"{k} {fmt(v)}" for k, v in case.arm.items()) or "Table I"
-        plants = "; ".join(f"{m}: " + ", ".join(f"{k} {fmt(v)}" for k, v in row.items()
-                                                if k != "status")
-                           for m, row in r.get("plants", {}).items())
-        print(f"{case.name} | {arm} | {case.task.kind} | {r['status']} | "
-              f"{r['design_s']:.1f} s | {r.get('feedback', '')} | "
-              f"{plants or r.get('reason', '')}", flush=True)
-        out.append({"name": case.name, "arm": case.arm, "task": repr(case.task),
-                    **{k: v for k, v in r.items()}})
+        if r["status"] == "refused":
+            result = r["reason"]
+        else:
+            result = "; ".join(f"{m}: " + ", ".join(f"{k} {fmt(v)}" for k, v in row.items()
+                                                    if k not in ("status", "peak_Nm"))
+                               for m, row in r["plants"].items())
+        print(f"| {case.name} | {describe_arm(case.arm)} | {describe_task(case.task)} | "
+              f"{r.get('feedback', '-')} | {r['design_s']:.1f} | {result} | "
+              f"{r['status']} |", flush=True)
+        out.append({"name": case.name, "arm": case.arm, "task": describe_task(case.task),
+                    **r})
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1, default=str)

@@ -212,7 +212,10 @@ def design_regulator(em, rules: RegulatorRules = RegulatorRules()) -> Regulator:
         return min_damping(_dlqr_scipy(F, G, Q, r)[1], band, Ts)
 
     if rules.r is None:
-        grid = np.logspace(-5, 2, 57)
+        # the search in units of the weight at which one sample's torque costs the kinetic
+        # energy it gives the slow inertia, r_ref = N^2 Ts^2 / M_s (0.0415 for Table I)
+        r_ref = model.params.gear_ratio**2 * Ts**2 / model.slow_inertia
+        grid = r_ref * np.logspace(-4.0, 3.0, 57)
         log_r, best, vals = grid_max(lambda x: zeta(np.exp(x)), np.log(grid))
         r = float(np.exp(log_r))
         flat = [g_ for g_, v in zip(grid, vals, strict=True) if v >= 0.99 * best]

@@ -461,7 +461,7 @@ def _hub_channel(sensors):
     return kinds.index("joint_encoder") if "joint_encoder" in kinds else None
 
 
-def _smallest(measure, target, lo=1e-12, hi=1e2, iters=30):
+def _smallest(measure, target, lo, hi, iters=30):
     """The smallest S in [lo, hi] with measure(S) >= target: a scan every half decade for
     the first value that meets it (the measures need not be monotone), then bisection in
     log S below it.  Returns (S, measure(S)); (hi, measure(hi)) if none meets it."""
@@ -769,8 +769,13 @@ def _shared_design(params, n_modes, nonlinearity, sensors, task: RigTask, rules:
     g_aw = 1.0 - float(np.exp(-reg.omega_z * Ts)) if rules.anti_windup else 0.0
     hub = _hub_channel(sensors)
     S_F, link_measure = 0.0, None
+    # the tip-force intensity searched over 14 decades about the disturbance's own torque
+    # noise seen at the tip, S_w / L^2 (4.7e-6 N^2 s for Table I)
+    S_ref = S_w / params.length**2
+    S_lo, S_hi = 1e-7 * S_ref, 1e7 * S_ref
     if rules.link_noise == "separation":
-        S_F, link_measure = _smallest(_separation_measure(em0, reg.band, Ts), zeta_reg)
+        S_F, link_measure = _smallest(_separation_measure(em0, reg.band, Ts), zeta_reg,
+                                      S_lo, S_hi)
     elif rules.link_noise in ("robust", "robust_undamped"):
         floor = (max(rules.robust_damping, 0.0) if rules.link_noise == "robust_undamped"
                  else None)
@@ -778,7 +783,8 @@ def _shared_design(params, n_modes, nonlinearity, sensors, task: RigTask, rules:
         settle = 1.0 / rules.settle_time if task.is_move else None
         S_F, link_measure = _smallest(_robust_measure(em0, reg, hub, delay, g_aw,
                                                       robustness_plants(model, rules), Ts,
-                                                      floor, settle, reg.band), 1.0)
+                                                      floor, settle, reg.band), 1.0,
+                                      S_lo, S_hi)
         if link_measure < 1.0:
             # no link-noise intensity meets the rule: say so rather than design silently
             raise DesignError(f"controller.rig.link_noise = {rules.link_noise!r}: no "

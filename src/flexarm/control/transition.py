@@ -94,12 +94,14 @@ DEGREE = 7
 #: there, so the correction leaves the Hermite base's C^4 end jets alone
 N_ZERO = ff.JET_ORDER + 1
 #: tip change (m) of one forward-difference step of the plan's coefficients: well above the
-#: beam integration's error (~1e-12 m), well inside its linear range
-FD_TIP = 1e-6
+#: beam integration's error (~1e-12 m), well inside its linear range (measured: with 1e-6
+#: the 0.4 kg arm's 1 rad move in 1.09 s stalled 3 um from rest, with 1e-8 it converges)
+FD_TIP = 1e-8
 #: a move's planned hub speed, at most this fraction of the nominal model's first
 #: hub-held beam frequency: centrifugal stiffening then shifts that mode's stiffness by
-#: at most (1/3)^2 = 11 %, where the plan's Newton (linearised at rest) converges
-#: (measured: 0.26-0.37 converge, 0.6 does not)
+#: at most (1/3)^2 = 11 %, where the plan's search (linearised at rest) converges with a
+#: margin (measured: on Table I up to 0.55 and not at 0.75; the 0.4 kg arm takes all 40
+#: steps at 0.25)
 SPEED_FRACTION = 1.0 / 3.0
 
 

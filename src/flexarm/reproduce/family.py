@@ -37,7 +37,8 @@ from ..sim import Disturbance, FlexiblePlant, simulate
 from ..sim.closed_loop_plan import rig_controller
 from ..sim.metrics import run_metrics
 
-__all__ = ["Case", "family_cases", "run_case", "NAMED_ARM", "TARGETS", "min_jerk_path"]
+__all__ = ["Case", "family_cases", "run_case", "NAMED_ARM", "TARGETS", "min_jerk_path",
+           "describe_task", "describe_arm"]
 
 #: the arm of issue 21's table: L = 1 m, EI = 151 N m^2, rho A = 1.08 kg/m (an aluminium
 #: strip 50 x 8 mm), tip 0.5 kg, K = 4000 N m/rad, N = 80
@@ -161,6 +162,30 @@ def family_cases(seed: int = 21, n_random: int = 12) -> list[Case]:
         cases.append(Case(f"draw {i + 1}: {kind}", _draw_arm(rng), _draw_task(rng, kind),
                           f"seed {seed}"))
     return cases
+
+
+def describe_task(task: RigTask) -> str:
+    """A task in a few words, for a table."""
+    if task.kind == "sine":
+        return f"sine {task.amplitude:.3g} rad at {task.frequency:.3g} Hz"
+    if task.kind == "rest_to_rest":
+        return f"{task.end - task.start:.3g} rad in {task.move_duration:.3g} s"
+    if task.kind == "sequence":
+        return (", ".join(f"{w:.2g}" for w in task.waypoints) + " rad, "
+                f"{task.move_durations[0]:.3g} s moves, {task.holds[0]:.3g} s holds")
+    return f"path through 5 points in {task.move_duration:.3g} s"
+
+
+def describe_arm(arm: dict) -> str:
+    """An arm's changes from Table I in a few words."""
+    if arm == NAMED_ARM:
+        return "the named arm"
+    short = {"length": "L", "tip_mass": "m_p", "gear_stiffness": "K", "gear_ratio": "N",
+             "motor_inertia": "J_M", "modal_damping": "zeta", "bending_stiffness": "EI"}
+    parts = [f"{short[k]} {v:.3g}" for k, v in arm.items() if k in short]
+    if "thickness" in arm:
+        parts.append("section scaled")
+    return ", ".join(parts) or "Table I"
 
 
 def _run(ctrl, params, task, mass=None, settle=1.0):

@@ -89,14 +89,43 @@ def _solve(*args):
     hit = _design_cache.load("closed_loop_plan", key)
     if hit is not None:
         return np.array(hit["coefficients"], float), {**hit["info"], "plan_cache": "hit"}
-    c, info = _compute(*args)
+    c, info, _ = _compute(*args)
     _design_cache.store("closed_loop_plan", key,
                         {"coefficients": [float(v) for v in c], "info": info})
     return c, {**info, "plan_cache": "computed"}
 
 
+@functools.lru_cache(maxsize=4)
+def _solve_moves(params, n_modes, nonlinearity, sensors, tasks: tuple, rules: RigRules,
+                 feedback: str, payloads: tuple, max_iter: int):
+    """[(coefficients, info)] of a sequence's moves (each a rest-to-rest task from 0 at
+    t = 0), kept in memory and on disk as one design.  A move as long as the one before
+    starts from that one's Jacobian: it depends on the move's duration and the loop, not
+    on its size (the loop is linear, the arm nearly so), so only the first move of each
+    duration pays the forward differences."""
+    key = repr((params, n_modes, nonlinearity, sensors, tasks, rules, feedback, payloads,
+                max_iter))
+    hit = _design_cache.load("closed_loop_plan_moves", key)
+    if hit is not None:
+        return [(np.array(p["coefficients"], float), {**p["info"], "plan_cache": "hit"})
+                for p in hit]
+    out, J, T_prev = [], None, None
+    for task in tasks:
+        warm = J if task.move_duration == T_prev else None
+        c, info, J = _compute(params, n_modes, nonlinearity, sensors, task, rules, feedback,
+                              payloads, max_iter, jacobian_start=warm)
+        T_prev = task.move_duration
+        out.append((c, info))
+    _design_cache.store("closed_loop_plan_moves", key,
+                        [{"coefficients": [float(v) for v in c], "info": info}
+                         for c, info in out])
+    return [(c, {**info, "plan_cache": "computed"}) for c, info in out]
+
+
 def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRules,
-             feedback: str, payloads: tuple, max_iter: int):
+             feedback: str, payloads: tuple, max_iter: int, jacobian_start=None):
+    """(coefficients, info, the final Jacobian) of the closed-loop plan (module
+    docstring); ``jacobian_start``: one to start from instead of forward differences."""
     from ..arm import ArmModel
 
     tic = time.perf_counter()
@@ -157,8 +186,11 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
     # path; a step is taken where it gains at least half what the linear model predicts,
     # else halved.  Broyden's secant keeps the Jacobian along the steps taken only; when
     # no step passes, the Jacobian is taken afresh, once.
-    J = jacobian(y, r)
-    fresh, refreshes = True, 0
+    if jacobian_start is None:
+        J, fresh = jacobian(y, r), True
+    else:
+        J, fresh = np.array(jacobian_start, float), False
+    refreshes = 0
     iterations = 0                      # the steps taken
     for _ in range(max_iter + MAX_REFRESH):
         dy = -np.linalg.lstsq(J, r, rcond=None)[0]
@@ -193,7 +225,7 @@ def _compute(params, n_modes, nonlinearity, sensors, task: RigTask, rules: RigRu
                "plan_closed_loop_residual_tip_m": per,
                "plan_open_loop_residual_tip_m": open_per,
                "plan_closed_loop_iterations": iterations, "plan_closed_loop_runs": runs,
-               "plan_closed_loop_seconds": time.perf_counter() - tic}
+               "plan_closed_loop_seconds": time.perf_counter() - tic}, J
 
 
 def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = None,
@@ -239,10 +271,9 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         # any hub angle and the loop at any time, so a move's plan is its size's and
         # duration's alone (and cached as such), and each leaves the loop at rest for
         # the next
-        parts = [_solve(*args, RigTask.rest_to_rest(0.0, b - a, 0.0, T,
-                                                     T + rules.settle_time + WINDOW),
-                        rules, feedback, payloads, int(max_iter))
-                 for a, b, _, T in task.moves]
+        tasks = tuple(RigTask.rest_to_rest(0.0, b - a, 0.0, T, T + rules.settle_time + WINDOW)
+                      for a, b, _, T in task.moves)
+        parts = _solve_moves(*args, tasks, rules, feedback, payloads, int(max_iter))
         c = np.concatenate([p[0] for p in parts])
         extra = _merge([p[1] for p in parts])
     else:

@@ -121,30 +121,36 @@ def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) ->
     except TypeError:
         key = None
     try:
-        forced, per, t0 = (_forced_cached(*key) if key is not None
-                           else _forced(model, reference, dt))
+        forced, grid, t0, T = (_forced_cached(*key) if key is not None
+                               else _forced(model, reference, dt))
     except DesignError as exc:
         return {"tip_vibration_mm": None, "tip_vibration_note": str(exc)}
-    if forced is None:
-        return {"tip_vibration_mm": None,
-                "tip_vibration_note": "the record rate does not divide the period"}
     w = res.t >= min(settle_time, res.t[-1])
-    idx = np.round((res.t[w] - t0) / dt).astype(int) % per
-    vib = np.abs(res.u_tip[w] - forced[idx]) * 1e3
+    phase = np.mod(res.t[w] - t0, T)
+    if grid is None:
+        # the record step divides the period: the orbit is tabulated at the samples
+        along = forced[np.round(phase / dt).astype(int) % forced.size]
+    else:
+        # it does not: the orbit on its own grid, interpolated periodically (cubic)
+        along = grid(phase)
+    vib = np.abs(res.u_tip[w] - along) * 1e3
     return {"tip_vibration_mm": _finite(vib.max()),
             "forced_tip_mm": _finite(np.abs(forced).max() * 1e3)}
 
 
 def _forced(model, reference, dt):
-    """(forced tip deflection over one period at the record step, samples per period,
-    the orbit's t0); (None, 0, 0) when the record step does not divide the period."""
+    """The forced tip deflection over one period of the plant's orbit: (values, None, the
+    orbit's t0, period) at the record step dt where dt divides the period, else on a grid
+    of about that step, with its periodic cubic interpolant in place of None (the hub
+    sines a user brings need not have a period of whole samples)."""
+    from scipy.interpolate import CubicSpline
+
     from ..control import feedforward as ff
 
     orbit = ff.periodic_orbit(model, reference)
     T = orbit.period
-    per = round(T / dt)
-    if abs(per * dt - T) > 1e-9 * T:
-        return None, 0, 0.0
+    per = max(round(T / dt), 8)
+    exact = abs(per * dt - T) <= 1e-9 * T
     beam = ff.HubDrivenBeam(model)
     sub = max(1, math.ceil(beam.step_for(T)[0] / per))
     run = beam.run(orbit.path, orbit.t0, orbit.t0 + T, orbit.z0, steps=per * sub)
@@ -153,7 +159,11 @@ def _forced(model, reference, dt):
     hub = orbit.path.jet(run.t[:-1:sub], 1)
     X[:, 1], X[:, nd + 1] = hub[0], hub[1]
     X[:, 2:nd], X[:, nd + 2:] = run.z[:-1:sub, :n], run.z[:-1:sub, n:]
-    return model.tip_deflection(X), per, orbit.t0
+    tip = model.tip_deflection(X)
+    if exact:
+        return tip, None, orbit.t0, T
+    knots = np.linspace(0.0, T, per + 1)
+    return tip, CubicSpline(knots, np.append(tip, tip[0]), bc_type="periodic"), orbit.t0, T
 
 
 @functools.lru_cache(maxsize=8)
@@ -162,10 +172,9 @@ def _forced_cached(params, n_modes, nonlinearity, reference, dt):
     runs of one plant on one sine share it; the array is not to be written)."""
     from ..arm import ArmModel
 
-    forced, per, t0 = _forced(ArmModel(params, n_modes, nonlinearity), reference, dt)
-    if forced is not None:
-        forced.setflags(write=False)
-    return forced, per, t0
+    forced, grid, t0, T = _forced(ArmModel(params, n_modes, nonlinearity), reference, dt)
+    forced.setflags(write=False)
+    return forced, grid, t0, T
 
 
 def run_metrics(res: SimulationResult, settle_time: float = 1.0, reference=None,

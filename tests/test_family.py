@@ -1,0 +1,142 @@
+"""The rig controller across the arm family of issue 21 (flexarm.reproduce.family): every
+case, designed on its own arm's nominal model, meets the targets on flexarm's plant, or
+is refused in one line with its physical reason and bound; each bound is confirmed here
+by a computation of its own.
+
+The cases run in two worker processes (the machine's two cores): some 3-4 minutes of
+designs and runs in all."""
+
+import math
+import multiprocessing
+import re
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flexarm as fa
+from flexarm.control import feedforward as ff
+from flexarm.control import move_bound as mb
+from flexarm.control import transition as tr
+from flexarm.control.design import RIG_TORQUE_LIMIT
+from flexarm.reproduce.family import TARGETS, family_cases, run_case
+
+pytestmark = pytest.mark.slow
+
+
+def _one(i):
+    case = family_cases()[i]
+    return run_case(case)
+
+
+@pytest.fixture(scope="module")
+def family():
+    cases = family_cases()
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        for case, result in zip(cases, pool.map(_one, range(len(cases))), strict=True):
+            case.result = result
+    return cases
+
+
+def test_every_case_meets_the_targets_or_is_refused_in_one_line(family):
+    """At least 12 seeded draws besides the issue's table rows; none missed; every
+    design within 60 s (the issue's budget on this 2-core machine; measured at most 27 s,
+    with the other core busy); every refusal one line naming the setting and a bound."""
+    draws = [c for c in family if c.name.startswith("draw")]
+    assert len(draws) >= 12
+    for c in family:
+        r = c.result
+        assert r["status"] in ("met", "refused"), (c.name, r)
+        assert r["design_s"] < 60, (c.name, r["design_s"])
+        if r["status"] == "refused":
+            msg = r["reason"]
+            assert "\n" not in msg
+            assert re.search(r"^reference\.\w+ = ", msg), msg
+            assert re.search(r"shortest [^;]* is [0-9.]+ s", msg), msg
+        else:
+            for mass, row in r["plants"].items():
+                assert row["status"] == "ok"
+                assert row["hub_deg"] <= TARGETS["hub_deg"], (c.name, mass, row)
+                assert row["tv"] <= TARGETS["tv_per_s"]
+    # the issue's rows that this controller makes: designed and met
+    met = {c.name for c in family if c.result["status"] == "met"}
+    for name in ("slow sine", "tip mass 0.4 kg, paper's sine", "named arm, 1 rad in 1 s",
+                 "named arm, sine 0.5 rad at 0.5 Hz", "modal damping 0.02, 1 rad in 1 s"):
+        assert name in met
+
+
+def _models(case):
+    model = fa.ArmModel(case.params, 2)
+    m = case.params.tip_mass
+    return model, [model.with_params(tip_mass=float(p))
+                   for p in tr.chebyshev_payloads(0.75 * m, 1.25 * m, 5)]
+
+
+def test_a_refused_moves_shortest_duration_holds(family):
+    """For every move refused as too short: 3 % above the duration the message gives, the
+    nonlinear plan (not the linear search that found the bound) leaves every design
+    payload within the planner's tolerance, with the hub under a third of the first beam
+    frequency on the final path and the torque under the limit; 5 % below it the
+    linear plan breaks the speed or the torque bound."""
+    refused = [c for c in family if c.result["status"] == "refused"
+               and "is too short" in c.result["reason"]]
+    assert len(refused) >= 3
+    for c in refused:
+        T_min = float(re.search(r"the shortest move this planner makes is ([0-9.]+) s",
+                                c.result["reason"])[1])
+        model, models = _models(c)
+        a, b = c.task.start, c.task.end
+        avail = RIG_TORQUE_LIMIT - model.slow_inertia * 20.0 / \
+            c.params.gear_ratio
+        plan = tr.rest_to_rest(models, a, b, 0.0, 1.03 * T_min, nominal=model, torque=avail)
+        assert max(plan.residual_tip) <= tr.PLAN_TOLERANCE
+        t = np.linspace(0.0, 1.03 * T_min, 4001)
+        speed = np.abs(plan.path.jet(t, 1)[1]).max()
+        assert speed <= 1.05 * tr.SPEED_FRACTION * model.modes.omega[0]
+        tab = ff.inverse_dynamics(model, plan.path, 1.03 * T_min + 0.2, 1e-3,
+                                  torque_limit=None)
+        assert tab.info["peak_torque_Nm"] <= avail
+        lin = tr.linear_transition(models, ff.ConstantPath(a), ff.ConstantPath(b), 0.0,
+                                   0.95 * T_min, model)
+        assert not tr._move_limits(lin, model, avail)[3]
+
+
+def test_a_torque_bound_of_any_path_is_the_lps_at_a_finer_grid(family):
+    """Where a refusal says that no hub path can make the move in its time, the least
+    peak torque it quotes agrees with the LP on a grid 1.5 times finer (to 3 %: the grid's
+    T/n), and the shortest duration it quotes is where the finer LP meets the torque the
+    feedforward may use (to 3 %)."""
+    cases = [c for c in family if c.result["status"] == "refused"
+             and "so no path can" in c.result["reason"]]
+    assert cases
+    for c in cases:
+        msg = c.result["reason"]
+        bound = float(re.search(r"any hub path needs at least ([0-9.]+) N m", msg)[1])
+        T_any = float(re.search(r"the shortest that could is ([0-9.]+) s", msg)[1])
+        avail = float(re.search(r"above the ([0-9.]+) N m the feedforward may use", msg)[1])
+        model, models = _models(c)
+        d, T = c.task.end - c.task.start, c.task.move_duration
+        fine = mb.least_peak_torque(model, models, d, T, n=240)
+        assert fine == pytest.approx(bound, rel=0.03)
+        assert mb.least_peak_torque(model, models, d, 1.03 * T_any, n=240) <= avail
+        assert mb.least_peak_torque(model, models, d, 0.97 * T_any, n=240) > avail
+        assert math.isfinite(fine)
+
+
+def test_the_docs_example_for_a_users_own_arm_and_path_runs():
+    """docs/rig.md, "Running it": the named arm with a minimum-jerk path through five
+    points, exactly as printed there; the hub follows the path within 0.002 deg from 1 s
+    and the tip its planned deflection within 0.05 mm (the targets)."""
+    text = (Path(fa.__file__).parents[2] / "docs" / "rig.md").read_text()
+    block = text.split("For your own arm and your own path")[1].split("```python")[1]
+    code = block.split("```")[0]
+    env = {}
+    exec(compile(code, "docs/rig.md", "exec"), env)
+    from flexarm.sim.metrics import run_metrics
+
+    m = run_metrics(env["res"], 1.0, env["ctrl"].reference)
+    assert env["info"]["payload_range_kg"] == pytest.approx([0.375, 0.625])
+    assert m["max_abs_error_deg"] <= TARGETS["hub_deg"]
+    assert m["tip_deviation_mm"] <= TARGETS["tip_deviation_mm"]
