@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: demo test bench lint install clean readme-img
+.PHONY: demo test test-matrix bench lint install clean readme-img
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,11 @@ readme-img: demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# the rig design across the arm family of issue 21 (tests/test_family.py): some 3 minutes
+# of designs on two cores, kept out of the suite's 10 minutes; CI runs it after make test
+test-matrix: $(STAMP)
+	$(BIN)/python -m pytest -q -m matrix tests/test_family.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

@@ -3,14 +3,14 @@ case, designed on its own arm's nominal model, meets the targets on flexarm's pl
 is refused in one line with its physical reason and bound; each bound is confirmed here
 by a computation of its own.
 
-The cases run in two worker processes (the machine's two cores): some 3-4 minutes of
-designs and runs in all."""
+The cases run in two worker processes (the machine's two cores): some 2-3 minutes of
+designs and runs in all, so the module is marked ``matrix`` and kept out of ``make test``;
+``make test-matrix`` runs it, and so does CI."""
 
 import math
 import multiprocessing
 import re
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +22,7 @@ from flexarm.control import transition as tr
 from flexarm.control.design import RIG_TORQUE_LIMIT
 from flexarm.reproduce.family import TARGETS, family_cases, run_case
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.matrix]
 
 
 def _one(i):
@@ -124,19 +124,3 @@ def test_a_torque_bound_of_any_path_is_the_lps_at_a_finer_grid(family):
         assert mb.least_peak_torque(model, models, d, 0.97 * T_any, n=240) > avail
         assert math.isfinite(fine)
 
-
-def test_the_docs_example_for_a_users_own_arm_and_path_runs():
-    """docs/rig.md, "Running it": the named arm with a minimum-jerk path through five
-    points, exactly as printed there; the hub follows the path within 0.002 deg from 1 s
-    and the tip its planned deflection within 0.05 mm (the targets)."""
-    text = (Path(fa.__file__).parents[2] / "docs" / "rig.md").read_text()
-    block = text.split("For your own arm and your own path")[1].split("```python")[1]
-    code = block.split("```")[0]
-    env = {}
-    exec(compile(code, "docs/rig.md", "exec"), env)
-    from flexarm.sim.metrics import run_metrics
-
-    m = run_metrics(env["res"], 1.0, env["ctrl"].reference)
-    assert env["info"]["payload_range_kg"] == pytest.approx([0.375, 0.625])
-    assert m["max_abs_error_deg"] <= TARGETS["hub_deg"]
-    assert m["tip_deviation_mm"] <= TARGETS["tip_deviation_mm"]

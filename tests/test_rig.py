@@ -3,6 +3,8 @@ block realisation against the estimator's own update, the compiled loop against 
 the estimator on the nonlinear plant, the loop on many-mode plants, the scenario and its
 errors, and the done-when targets on the nominal plant."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -297,3 +299,20 @@ def test_feedforward_is_planned_on_the_most_accurate_model_and_says_so(model, r2
     assert info["feedforward_model"] == "elastica"
     assert info["feedforward_n_modes"] == 2
     assert ctrl.info["feedforward_model"] == "elastica"
+
+
+def test_the_docs_example_for_a_users_own_arm_and_path_runs():
+    """docs/rig.md, "Running it": the named arm with a minimum-jerk path through five
+    points, exactly as printed there; the hub follows the path within 0.002 deg from 1 s
+    and the tip its planned deflection within 0.05 mm (the targets)."""
+    text = (Path(fa.__file__).parents[2] / "docs" / "rig.md").read_text()
+    block = text.split("For your own arm and your own path")[1].split("```python")[1]
+    code = block.split("```")[0]
+    env = {}
+    exec(compile(code, "docs/rig.md", "exec"), env)
+    from flexarm.sim.metrics import run_metrics
+
+    m = run_metrics(env["res"], 1.0, env["ctrl"].reference)
+    assert env["info"]["payload_range_kg"] == pytest.approx([0.375, 0.625])
+    assert m["max_abs_error_deg"] <= 0.002
+    assert m["tip_deviation_mm"] <= 0.05

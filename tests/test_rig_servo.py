@@ -123,3 +123,37 @@ def test_errors_name_the_setting():
     # resonance (0.2425-0.246 kg)
     with pytest.raises(DesignError, match="at 0.244 kg there is none .controller.rig.payload"):
         design_rig(MODEL, RIG, TASK, RigRules(payload_range=(0.15, 0.244)), "servo")
+
+
+def test_a_sine_the_servo_cannot_hold_is_refused_and_auto_takes_the_lqg():
+    """1 rad at 0.5 Hz: no harmonic leaves an encoder count (the beam follows a slow sine
+    nearly quasi-statically), so the servo has no internal model, and without one its loop
+    lets a beam mode grow at every bandwidth.  The one-line refusal names the best
+    bandwidth, the mode, its growth rate and the plant; an independent loop built here
+    from the hub servo's gains at that bandwidth on that plant (analysis.block_closed_loop)
+    has that pole growing at that rate (to 2 %).  ``feedback = "auto"`` then designs the
+    LQG, which damps the beam, and says why."""
+    import re
+
+    task = RigTask.sine(1.0, 0.5, 6.0)
+    with pytest.raises(DesignError) as err:
+        design_rig(MODEL, RIG, task, feedback="servo")
+    msg = str(err.value)
+    assert "\n" not in msg and "without an internal model" in msg
+    m = re.search(r"at best, ([0-9.]+) rad/s: the mode at ([0-9.]+) rad/s grows at "
+                  r"([0-9.e+-]+) /s with (the tip mass at ([0-9.]+) kg|the gear stiffness "
+                  r"at x([0-9.]+))", msg)
+    assert m is not None, msg
+    w0, w_mode, rate = float(m[1]), float(m[2]), float(m[3])
+    change = ({"tip_mass": float(m[5])} if m[5] else
+              {"gear_stiffness": float(m[6]) * P.gear_stiffness})
+    plant = analysis.sampled_plant(MODEL.with_params(modal_damping=0.001, **change), 1e-3,
+                                   RIG)
+    blocks = hub_loop_blocks(MODEL, RIG, w0, 1e-3, anti_windup=1 - np.exp(-w0 * 1e-3))
+    _, z, _ = analysis.block_closed_loop(blocks, 1e-3, RIG, None, plant)
+    s = np.log(z.astype(complex)) / 1e-3
+    grow = s[(s.imag > 0) & (np.abs(np.abs(s) - w_mode) < 0.01 * w_mode)]
+    assert grow.size and grow.real.max() == pytest.approx(rate, rel=0.02)
+    ctrl, info = design_rig(MODEL, RIG, task, feedback="auto")
+    assert info["feedback"] == "lqg"
+    assert info["feedback_rule"].startswith("auto: the LQG (the servo cannot be designed")
