@@ -42,7 +42,7 @@ def family():
 
 def test_every_case_meets_the_targets_or_is_refused_in_one_line(family):
     """At least 12 seeded draws besides the issue's table rows; none missed; every
-    design within 60 s (the issue's budget on this 2-core machine; measured at most 27 s,
+    design within 60 s (the issue's budget on this 2-core machine; measured at most 32 s,
     with the other core busy); every refusal one line naming the setting and a bound."""
     draws = [c for c in family if c.name.startswith("draw")]
     assert len(draws) >= 12
