@@ -239,18 +239,20 @@ def _foh(A, B, h):
     return E[:n, :n], E[:n, n] - E[:n, n + 1], E[:n, n + 1]
 
 
-def _propagate(model, acc, h):
+def _propagate(model, acc, h, history=True):
     """States (G, 2n, m) of the hub-held linear beam under each column of ``acc`` (G, m),
-    sampled on a uniform grid of step h, from rest."""
+    sampled on a uniform grid of step h, from rest; without ``history`` only the last,
+    (2n, m)."""
     A, B = _modal_blocks(model)
     Phi, G0, G1 = _foh(A, B, h)
     G, m = acc.shape
-    X = np.zeros((G, A.shape[0], m))
+    X = np.zeros((G, A.shape[0], m)) if history else None
     x = np.zeros((A.shape[0], m))
     for k in range(G - 1):
         x = Phi @ x + np.outer(G0, acc[k]) + np.outer(G1, acc[k + 1])
-        X[k + 1] = x
-    return X
+        if history:
+            X[k + 1] = x
+    return X if history else x
 
 
 def _torque(model, acc, X):
@@ -326,10 +328,10 @@ def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None, base
     # the beam's end states of every design model, per coefficient and for the base
     rows, r0 = [], []
     for m in models:
-        X = _propagate(m, np.column_stack([A, a_base]), hg)
+        x_end = _propagate(m, np.column_stack([A, a_base]), hg, history=False)
         W = _weights(m)[:, None]
-        rows.append(W * X[-1, :, :-1])
-        r0.append(W[:, 0] * X[-1, :, -1])
+        rows.append(W * x_end[:, :-1])
+        r0.append(W[:, 0] * x_end[:, -1])
     E_beam = np.vstack(rows)
     # the objective: int theta'''^2 dt (trapezoid weights); the linear torque for its peak
     q = np.full(G, hg)
