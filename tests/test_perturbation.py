@@ -1,4 +1,4 @@
-"""Singular perturbation split (paper section III, NOTES.md section 4).
+"""Singular perturbation split (paper section III, docs/paper-notes.md).
 
 Scales, slow model, quasi-steady deflections, the corrected and literal fast subsystems,
 their scaling, controllability, and the LQR of the fast subsystem.

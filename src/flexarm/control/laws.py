@@ -224,7 +224,8 @@ class FuzzySMC(_Compiled):
     :math:`a = e^{-\omega_c T_s}` (0, the default, is the paper's raw difference).  On the
     flexible plant the raw difference of the hub rate carries the flexible and gear modes
     into the fuzzy ds channel, whose small-signal loop is then unstable (bounded only by
-    the universe's saturation: torque chattering).  Interpretations (``NOTES.md`` section 5):
+    the universe's saturation: torque chattering).  Interpretations
+    (``docs/paper-notes.md``, the fuzzy table's row):
 
     * ``"additive"`` (default): switching term :math:`-\rho\,\mathrm{sgn}(s) + k_u\Delta\rho`,
       i.e. :math:`\hat\rho = \rho - \mathrm{sgn}(s)\,k_u\Delta\rho`;

@@ -1,6 +1,7 @@
 r"""Singular-perturbation split of the arm into a slow (rigid) and a fast (flexible) part.
 
-Paper section III and ``NOTES.md`` section 4.  With :math:`k_c = \min(K, \omega_i^2)`,
+Paper section III and ``docs/paper-notes.md`` (the fast subsystem's rows).  With
+:math:`k_c = \min(K, \omega_i^2)`,
 :math:`\mu = 1/k_c`, :math:`\varepsilon = \sqrt\mu`, the link block of the mass matrix at
 q = 0, :math:`M_0 = [[I_0, h^T], [h, I]]`, and :math:`H = M_0^{-1}`:
 

@@ -29,9 +29,10 @@ Estimator (:mod:`flexarm.control.estimation`)
       pair left out by frequency: :func:`own_decay`); ``"robust_undamped"``: the same
       end plants undamped, and the loop must give them the decay
       robust_damping x omega_1 by feedback alone (stable on TABLE I's undamped beam at
-      every payload of the range, at a cost in the n = 4 and gear-stiffness cases,
-      ``ROBUSTNESS_NOTES.md``); ``"separation"``: the estimator's least-damped pole
-      below sqrt(omega_1 omega_2) damped at least as well as the regulator's.  A rule
+      every payload of the range, at a cost in the n = 4 and gear-stiffness cases:
+      ``docs/rig.md``, "Off-nominal payload"); ``"separation"``: the estimator's
+      least-damped pole below sqrt(omega_1 omega_2) damped at least as well as the
+      regulator's.  A rule
       no intensity meets is refused with an error;
     * measurement filters: every channel low-passed (first order) at
       omega_f = sqrt(omega_1 omega_2), the upper edge of the regulator's band, modelled
