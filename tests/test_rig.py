@@ -316,3 +316,30 @@ def test_the_docs_example_for_a_users_own_arm_and_path_runs():
     assert env["info"]["payload_range_kg"] == pytest.approx([0.375, 0.625])
     assert m["max_abs_error_deg"] <= 0.002
     assert m["tip_deviation_mm"] <= 0.05
+
+
+def test_sequence_and_path_tasks_are_checked_in_one_line(tmp_path):
+    """A sequence whose counts do not match, a negative hold, a path with too few samples
+    or time that does not increase: each a one-line ConfigError naming the setting; one
+    duration and one hold stand for all the moves."""
+    seq = RigTask.sequence([0.0, 1.0, 0.4, 1.2], 1.0, 0.5)
+    assert seq.move_durations == (1.0, 1.0, 1.0) and seq.holds == (0.5, 0.5)
+    assert [m[2] for m in seq.moves] == [0.0, 1.5, 3.0] and seq.move_end == 4.0
+    for w, md, hd, msg in (([0, 1, 2], [1, 1, 1], [], "reference.waypoints .3 angles., "
+                            "move_durations .3. and holds .0."),
+                           ([0, 1, 2], [1], [-1], r"reference.holds = \[-1.0\] is out"),
+                           ([0, 1], [0], [], r"reference.move_durations = \[0.0\] is out")):
+        with pytest.raises(fa.ConfigError, match=msg):
+            RigTask.sequence(w, md, hd)
+    with pytest.raises(fa.ConfigError, match="at least 3 samples"):
+        RigTask.path([0.0, 1.0], [0.0, 1.0])
+    from flexarm.control.feedforward import SamplePath
+
+    with pytest.raises(fa.ConfigError, match="my.csv: t must increase"):
+        SamplePath([0.0, 1.0, 1.0], [0.0, 0.5, 1.0], "my.csv")
+    # the scenario: a csv path for the rig reads the file's columns
+    csv = tmp_path / "p.csv"
+    csv.write_text("t,theta\n" + "".join(f"{0.01 * k},{0.0}\n" for k in range(3)))
+    raw = _raw()
+    raw["reference"] = {"type": "csv", "file": str(csv)}
+    assert resolve(raw)["reference"]["file"] == str(csv)

@@ -32,7 +32,7 @@ from .control import (
 )
 from .control.design import RIG_TORQUE_LIMIT
 from .control.lti import LinearController
-from .control.references import read_csv_columns
+from .control.references import read_csv_columns, sequence_legs
 from .control.rig import (
     FEEDBACKS,
     FILTER_RULES,
@@ -521,11 +521,8 @@ def _reference(ref):
 def _sequence(ref):
     """(waypoints, move_durations, holds, t0) of a [reference] sequence: one duration or
     hold stands for all."""
-    n = len(ref["waypoints"]) - 1
-    md, hd = ref["move_durations"], ref["holds"]
-    md = md * n if len(md) == 1 and n > 1 else md
-    hd = hd * (n - 1) if len(hd) == 1 and n > 2 else hd
-    return tuple(ref["waypoints"]), tuple(md), tuple(hd), ref["t0"]
+    return (*sequence_legs(ref["waypoints"], ref["move_durations"], ref["holds"]),
+            ref["t0"])
 
 
 def _slow(typ, s, model, reference, Ts, limit):

@@ -12,7 +12,7 @@ from ..errors import ConfigError
 from .kernel import REF_NONE, REF_QUINTIC, REF_SINE, REF_TABLE, reference_value
 
 __all__ = ["Reference", "Sine", "Quintic", "MoveSequence", "TableReference", "NoReference",
-           "PlannedReference", "move_starts"]
+           "PlannedReference", "move_starts", "sequence_legs"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,20 @@ class Quintic(Reference):
     @property
     def move_end(self) -> float:
         return self.t0 + self.duration
+
+
+def sequence_legs(waypoints, move_durations, holds) -> tuple[tuple, tuple, tuple]:
+    """(waypoints, move durations, holds) of a sequence of moves as tuples of floats, one
+    duration or hold standing for all (:class:`MoveSequence` checks the counts)."""
+    w = tuple(float(v) for v in np.atleast_1d(waypoints))
+    md = tuple(float(v) for v in np.atleast_1d(move_durations))
+    hd = tuple(float(v) for v in np.atleast_1d(holds))
+    n = len(w) - 1
+    if len(md) == 1 and n > 1:
+        md = md * n
+    if len(hd) == 1 and n > 2:
+        hd = hd * (n - 1)
+    return w, md, hd
 
 
 def move_starts(t0: float, durations, holds) -> list[float]:

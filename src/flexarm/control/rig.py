@@ -90,7 +90,7 @@ from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
 from .reference_shift import plug_in_resonators
-from .references import MoveSequence, PlannedReference, Sine, move_starts
+from .references import MoveSequence, PlannedReference, Sine, move_starts, sequence_legs
 
 __all__ = ["RigTask", "RigRules", "design_rig", "rig_feedforward", "FILTER_RULES",
            "REFERENCE_STATES", "FEEDBACKS", "LINK_NOISE_RULES"]
@@ -179,11 +179,7 @@ class RigTask:
         """Moves through ``waypoints``; ``move_durations`` and ``holds`` may be one number
         for all.  ``duration`` defaults to the last move's end + 2.5 s (the settle time
         and the residual window)."""
-        w = tuple(float(v) for v in waypoints)
-        n = max(len(w) - 1, 0)
-        md = np.broadcast_to(np.asarray(move_durations, float), (n,))
-        hd = np.broadcast_to(np.asarray(holds, float), (max(n - 1, 0),))
-        md, hd = tuple(float(v) for v in md), tuple(float(v) for v in hd)
+        w, md, hd = sequence_legs(waypoints, move_durations, holds)
         end = float(t0) + sum(md) + sum(hd)
         return cls("sequence", float(end + 2.5 if duration is None else duration),
                    start=w[0] if w else 0.0, end=w[-1] if w else 0.0, t0=float(t0),
