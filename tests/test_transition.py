@@ -189,33 +189,30 @@ def test_move_bound_is_bang_bang_on_a_stiff_arm():
 def test_move_bound_path_is_feasible_by_an_independent_integration(model):
     """The LP's optimal hub acceleration (piecewise constant), integrated on each design
     payload's linear beam by DOP853, ends every beam at rest (tip within 1e-3 of the
-    move's largest deflection) and its torque, computed from that integration, peaks at
-    the LP's value (to 2 %); and no planned path beats it."""
+    move's largest deflection) and its torque on the nominal (the middle payload),
+    computed from that integration, peaks at the LP's value (to 2 %); and no planned path
+    beats it."""
     models = _payloads(model, 0.15, 0.25, 3)
     T = 0.9
     peak, (t, a) = mb.least_peak_torque(model, models, 1.0, T, n=120, return_path=True)
 
-    def accel(s):
-        return a[min(max(np.searchsorted(t, s, side="right") - 1, 0), a.size - 1)]
-
-    for m in models + [model]:
+    for m in models:
         n = m.n_modes
         w, c, h = (np.asarray(v) for v in (m.modes.omega, m.modal_c, m.modes.coupling))
+        # interval by interval: the acceleration is constant on each, so DOP853 sees a
+        # smooth right-hand side
+        Z = np.zeros((t.size, 2 * n))
+        for j, aj in enumerate(a):
+            def f(s, z, aj=aj, w=w, c=c, h=h, n=n):
+                return np.concatenate([z[n:], -h * aj - c * z[n:] - w**2 * z[:n]])
 
-        def f(s, z, w=w, c=c, h=h, n=n):
-            return np.concatenate([z[n:], -h * accel(s) - c * z[n:] - w**2 * z[:n]])
-
-        sol = scipy.integrate.solve_ivp(f, (0, T), np.zeros(2 * n), method="DOP853",
-                                        rtol=1e-10, atol=1e-13, t_eval=t[1:-1],
-                                        max_step=T / 2000)
-        tips = np.abs(m.modes.tip @ sol.y[:n]).max()
-        end = scipy.integrate.solve_ivp(f, (0, T), np.zeros(2 * n), method="DOP853",
-                                        rtol=1e-10, atol=1e-13, max_step=T / 2000).y[:, -1]
-        if m is not model:
-            assert tr._tip_amplitude(m, end) < 1e-3 * tips
-        else:
+            Z[j + 1] = scipy.integrate.solve_ivp(f, (t[j], t[j + 1]), Z[j], method="DOP853",
+                                                 rtol=1e-11, atol=1e-14).y[:, -1]
+        tips = np.abs(Z[:, :n] @ m.modes.tip).max()
+        assert tr._tip_amplitude(m, Z[-1]) < 1e-3 * tips
+        if m.params.tip_mass == model.params.tip_mass:
             # at each interior grid point the acceleration jumps: the torque on both sides
-            q, dq = sol.y[:n], sol.y[n:]
+            q, dq = Z[1:-1, :n].T, Z[1:-1, n:].T
             react = h @ (w[:, None]**2 * q + c[:, None] * dq)
             J = model.slow_inertia - h @ h
             sides = [(J * a[1:] - react) / P.gear_ratio, (J * a[:-1] - react) / P.gear_ratio]
