@@ -148,6 +148,16 @@ class SplineTransition:
         corr = np.array([self._ders[k](tc) for k in range(order + 1)])
         return self.base.jet(t, order) + corr
 
+    def unit_jets(self, t, order=2):
+        """(coefficients, order + 1, len(t)): the jet's change per unit of each coefficient
+        (the columns of D as one spline with many coefficient columns)."""
+        tc = np.clip(np.atleast_1d(np.asarray(t, float)), self.t0, self.t0 + self.T)
+        acc = BSpline(self.knots, self.D, DEGREE, extrapolate=False)
+        ders = [acc.antiderivative(2), acc.antiderivative(1), acc]
+        while len(ders) < order + 1:
+            ders.append(ders[-1].derivative())
+        return np.array([ders[k](tc) for k in range(order + 1)]).transpose(2, 0, 1)
+
     def describe(self):
         return (f"transition on [{self.t0:g}, {self.t0 + self.T:g}] s "
                 f"({self.D.shape[1]} planned coefficients)")
@@ -166,8 +176,6 @@ class TransitionPlan:
     iterations: int
     seconds: float
     orbits: list = field(default_factory=list)
-    #: peak motor torque on the nominal linear model (rigid gear), N m
-    linear_peak_torque: float = 0.0
     #: the coefficients' directions of unit jerk: columns of c per unit
     #: |int theta'''^2 dt|^(1/2) change, cheapest first (an orthonormal basis of the
     #: correction space in the jerk metric; the per-payload, per-mode coefficients are
@@ -466,11 +474,10 @@ def plan_transition(models, start_piece, end_piece, ta, tb, targets, label, nomi
     beams = [ff.HubDrivenBeam(m) for m in models]
     steps = max(b.step_for(tb - ta)[0] for b in beams)
     t = np.linspace(ta, tb, 2 * steps + 1)
-    # jets are affine in c: tabulate the c = 0 path and one path per unit c
+    # jets are affine in c: tabulate the c = 0 path and the jets per unit c
     jets0 = piece0.jet(t, 2)
     n_c = piece0.D.shape[1]
-    unit = [piece0.with_coefficients(np.eye(n_c)[j]).jet(t, 2) - jets0 for j in range(n_c)]
-    terms = np.array(unit)
+    terms = piece0.unit_jets(t, 2)
     W = [_weights(m) for m in models]
     z_start = np.zeros(2 * models[0].n_modes)
 
@@ -501,7 +508,6 @@ def plan_transition(models, start_piece, end_piece, ta, tb, targets, label, nomi
                             label=label)
     _, sv, vt = np.linalg.svd(lin.jerk_D, full_matrices=False)
     return TransitionPlan(path, ta, tb, c, models, res_tip, it, time.perf_counter() - tic,
-                          linear_peak_torque=lin.peak_torque(c),
                           jerk_directions=vt.T[:, ::-1] / sv[::-1],
                           jerk_norm=float(np.linalg.norm(lin.jerk0 + lin.jerk_D @ c)))
 
@@ -650,7 +656,6 @@ def plan_moves(models, waypoints, starts, durations, nominal=None, torque=None
         np.concatenate([p.coefficients for p in plans]), models,
         [max(v) for v in zip(*(p.residual_tip for p in plans), strict=True)],
         sum(p.iterations for p in plans), sum(p.seconds for p in plans),
-        linear_peak_torque=max(p.linear_peak_torque for p in plans),
         jerk_directions=scipy.linalg.block_diag(*(p.jerk_directions for p in plans)),
         jerk_norm=float(np.sqrt(sum(p.jerk_norm**2 for p in plans))))
 

@@ -60,7 +60,6 @@ class Case:
     name: str
     arm: dict
     task: RigTask
-    note: str = ""
     result: dict = field(default_factory=dict)
 
     @property
@@ -137,30 +136,25 @@ def family_cases(seed: int = 21, n_random: int = 12) -> list[Case]:
     (``numpy.random.default_rng(seed)``): an arm of the family with a sine, a move, a
     three-move sequence or a minimum-jerk path through five points, in turn."""
     cases = [
-        Case("slow sine", {}, RigTask.sine(1.0, 0.5, 6.0), "issue table"),
-        Case("tip mass 0.4 kg, paper's sine", {"tip_mass": 0.4}, RigTask.sine(),
-             "issue table"),
+        Case("slow sine", {}, RigTask.sine(1.0, 0.5, 6.0)),
+        Case("tip mass 0.4 kg, paper's sine", {"tip_mass": 0.4}, RigTask.sine()),
         Case("tip mass 0.4 kg, 1 rad in 1 s", {"tip_mass": 0.4},
-             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5), "issue table"),
+             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5)),
         Case("length 0.9 m, 1 rad in 1 s", {"length": 0.9},
-             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5), "issue table"),
-        Case("0.2 rad in 0.5 s", {}, RigTask.rest_to_rest(0, 0.2, 0, 0.5, 3.0),
-             "issue table"),
+             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5)),
+        Case("0.2 rad in 0.5 s", {}, RigTask.rest_to_rest(0, 0.2, 0, 0.5, 3.0)),
         Case("gear 4000 N m/rad, 1 rad in 1 s", {"gear_stiffness": 4000.0},
-             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5), "issue table"),
+             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5)),
         Case("modal damping 0.02, 1 rad in 1 s", {"modal_damping": 0.02},
-             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5), "issue table"),
-        Case("named arm, sine 0.5 rad at 0.5 Hz", NAMED_ARM, RigTask.sine(0.5, 0.5, 6.0),
-             "issue table"),
-        Case("named arm, 1 rad in 1 s", NAMED_ARM, RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5),
-             "issue table"),
+             RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5)),
+        Case("named arm, sine 0.5 rad at 0.5 Hz", NAMED_ARM, RigTask.sine(0.5, 0.5, 6.0)),
+        Case("named arm, 1 rad in 1 s", NAMED_ARM, RigTask.rest_to_rest(0, 1, 0, 1.0, 3.5)),
     ]
     rng = np.random.default_rng(seed)
     kinds = ("sine", "move", "sequence", "path")
     for i in range(n_random):
         kind = kinds[i % len(kinds)]
-        cases.append(Case(f"draw {i + 1}: {kind}", _draw_arm(rng), _draw_task(rng, kind),
-                          f"seed {seed}"))
+        cases.append(Case(f"draw {i + 1}: {kind}", _draw_arm(rng), _draw_task(rng, kind)))
     return cases
 
 
