@@ -82,30 +82,17 @@ def _quiet(sensors):
 
 
 @functools.lru_cache(maxsize=8)
-def _solve(*args):
-    """(coefficients, info) of :func:`_compute`, kept in memory and on disk
-    (:mod:`flexarm._design_cache`: keyed by the inputs' repr and the code)."""
-    key = repr(args)
-    hit = _design_cache.load("closed_loop_plan", key)
-    if hit is not None:
-        return np.array(hit["coefficients"], float), {**hit["info"], "plan_cache": "hit"}
-    c, info, _ = _compute(*args)
-    _design_cache.store("closed_loop_plan", key,
-                        {"coefficients": [float(v) for v in c], "info": info})
-    return c, {**info, "plan_cache": "computed"}
-
-
-@functools.lru_cache(maxsize=4)
-def _solve_moves(params, n_modes, nonlinearity, sensors, tasks: tuple, rules: RigRules,
-                 feedback: str, payloads: tuple, max_iter: int):
-    """[(coefficients, info)] of a sequence's moves (each a rest-to-rest task from 0 at
-    t = 0), kept in memory and on disk as one design.  A move as long as the one before
-    starts from that one's Jacobian: it depends on the move's duration and the loop, not
-    on its size (the loop is linear, the arm nearly so), so only the first move of each
-    duration pays the forward differences."""
+def _solve(params, n_modes, nonlinearity, sensors, tasks: tuple, rules: RigRules,
+           feedback: str, payloads: tuple, max_iter: int):
+    """[(coefficients, info)] of :func:`_compute` for each of ``tasks`` (one move, or a
+    sequence's moves each from 0 at t = 0), kept in memory and on disk as one design
+    (:mod:`flexarm._design_cache`: keyed by the inputs' repr and the code).  A move as long
+    as the one before starts from that one's Jacobian: it depends on the move's duration
+    and the loop, not on its size (the loop is linear, the arm nearly so), so only the
+    first move of each duration pays the forward differences."""
     key = repr((params, n_modes, nonlinearity, sensors, tasks, rules, feedback, payloads,
                 max_iter))
-    hit = _design_cache.load("closed_loop_plan_moves", key)
+    hit = _design_cache.load("closed_loop_plan", key)
     if hit is not None:
         return [(np.array(p["coefficients"], float), {**p["info"], "plan_cache": "hit"})
                 for p in hit]
@@ -116,7 +103,7 @@ def _solve_moves(params, n_modes, nonlinearity, sensors, tasks: tuple, rules: Ri
                               payloads, max_iter, jacobian_start=warm)
         T_prev = task.move_duration
         out.append((c, info))
-    _design_cache.store("closed_loop_plan_moves", key,
+    _design_cache.store("closed_loop_plan", key,
                         [{"coefficients": [float(v) for v in c], "info": info}
                          for c, info in out])
     return [(c, {**info, "plan_cache": "computed"}) for c, info in out]
@@ -273,7 +260,7 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         # the next
         tasks = tuple(RigTask.rest_to_rest(0.0, b - a, 0.0, T, T + rules.settle_time + WINDOW)
                       for a, b, _, T in task.moves)
-        parts = _solve_moves(*args, tasks, rules, feedback, payloads, int(max_iter))
+        parts = _solve(*args, tasks, rules, feedback, payloads, int(max_iter))
         c = np.concatenate([p[0] for p in parts])
         extra = _merge([p[1] for p in parts])
     else:
@@ -281,7 +268,7 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         # the residual window's end: the run's own duration does not enter, so one design
         # serves a move held for any time
         key_task = replace(task, duration=task.move_end + rules.settle_time + WINDOW)
-        c, extra = _solve(*args, key_task, rules, feedback, payloads, int(max_iter))
+        ((c, extra),) = _solve(*args, (key_task,), rules, feedback, payloads, int(max_iter))
     ctrl, info = design_rig(model, sensors, task, rules, feedback, coefficients=c)
     ctrl.info.update(extra)
     info.update(extra)
