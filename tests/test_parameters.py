@@ -65,9 +65,11 @@ def test_derived_quantities():
 
 def test_literal_density_typo_gives_absurd_mass_ratio():
     # NOTES section 1: reading 2.7e-4 literally as the density gives a mass ratio ~ 1e6
-    # (as kg/m: ~1000).  The corrected value is O(1).
-    literal = TABLE_I.replace(density=2.7e-4)
-    assert literal.mass_ratio > 1e5
+    # (as kg/m: ~1000), which the plausibility bound (payload <= 1000 link masses)
+    # refuses, naming the tip mass.  The corrected value is O(1).
+    with pytest.raises(ConfigError) as err:
+        TABLE_I.replace(density=2.7e-4)
+    _one_line_naming(err, "arm.tip_mass")
     assert 0.5 < TABLE_I.mass_ratio < 1.5
 
 
@@ -179,3 +181,37 @@ def test_config_error_is_value_error():
     # callers may catch ValueError; the CLI catches FlexarmError
     assert issubclass(ConfigError, ValueError)
     assert issubclass(ConfigError, flexarm.FlexarmError)
+
+
+@pytest.mark.parametrize("changes, key, bound", [
+    ({"length": 1e9}, "arm.length", "<= 50"),
+    ({"tip_mass": 1e6}, "arm.tip_mass", "1000 x its link's mass"),
+    ({"thickness": 0.1}, "arm.thickness", "1/10 of its length"),
+])
+def test_implausible_arms_are_refused_naming_the_setting_and_its_bound(changes, key, bound):
+    """The plausibility bounds of docs/model.md, "Plausible arms": one line, the
+    setting, the bound; Table I and the issue-21 family (up to 1 m, 0.5 kg) are far
+    inside them."""
+    with pytest.raises(ConfigError) as err:
+        TABLE_I.replace(**changes)
+    _one_line_naming(err, key)
+    assert bound in str(err.value)
+    TABLE_I.replace(length=1.0, tip_mass=0.5)
+
+
+def test_the_controller_models_errors_name_its_table():
+    """A bad value under [controller.model] is reported as controller.model.<key>."""
+    with pytest.raises(ConfigError) as err:
+        ArmParameters.from_dict({"tip_mass": math.nan}, "controller.model")
+    _one_line_naming(err, "controller.model.tip_mass")
+
+
+def test_a_plant_too_fast_for_the_sample_rate_is_refused_before_the_run():
+    """More than 2,000 integrator substeps per sample (a link so stiff and short that its
+    clamped modes pass 1e6 rad/s) is refused in one line naming the mode count."""
+    stiff = ArmModel(TABLE_I.replace(length=0.05, thickness=0.004, bending_stiffness=1e4),
+                     8)
+    ctrl = flexarm.OpenLoop([0.0], [0.0], stiff)
+    with pytest.raises(ConfigError) as err:
+        flexarm.simulate(flexarm.FlexiblePlant(stiff), ctrl, 0.01)
+    _one_line_naming(err, "model.n_modes")

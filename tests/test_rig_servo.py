@@ -108,9 +108,26 @@ def test_sine_on_the_full_plant(servo):
         assert np.abs(res.tau).max() <= 0.5
 
 
+def test_the_servo_with_a_computation_delay():
+    """sensors.delay = 1 (the torque computed from z_k applied from t_k+1): the delay is
+    in every loop the servo's rules close (the bandwidth search, the internal model's
+    pole placement, the harmonic errors) and the feedforward table is shifted by it.
+    The issue-24 targets: nominal <= 0.002 deg over [1, 5] s (measured 0.00019), at 0.15
+    and 0.25 kg <= 0.005 deg (measured 0.0026 / 0.0024; without the delay 0.0021 /
+    0.0019)."""
+    ctrl, info = design_rig(MODEL, dataclasses.replace(RIG, delay=1), TASK,
+                            feedback="servo")
+    assert info["delay"] == 1
+    E = fa.Disturbance(20.0, 1.0, entry="acceleration")
+    for mass, bound in ((0.2, 0.002), (0.15, 0.005), (0.25, 0.005)):
+        pl = fa.FlexiblePlant(fa.ArmModel(P.replace(tip_mass=mass), 2))
+        res = fa.simulate(pl, ctrl, 5.0, E)
+        assert res.success
+        w = res.t >= 1.0
+        assert np.degrees(np.abs(res.error[w])).max() <= bound, mass
+
+
 def test_errors_name_the_setting():
-    with pytest.raises(ConfigError, match="delay"):
-        design_rig(MODEL, dataclasses.replace(RIG, delay=1), TASK, feedback="servo")
     with pytest.raises(DesignError, match="n >= 2"):
         design_rig(fa.ArmModel(P, 1), RIG, TASK, feedback="servo")
     # without a periodic reference there is no internal model, and then no bandwidth

@@ -206,6 +206,11 @@ def cmd_simulate(args) -> int:
     for k in ("max_abs_error_deg", "max_abs_torque_Nm", "max_abs_tip_mm"):
         if metrics.get(k) is not None:
             print(f"  {k} = {metrics[k]:.6g}")
+    st = metrics.get("controller_status")
+    if st:
+        print(f"  controller_status = {st['state']}" + (
+            f" at t = {st['time']:.4g} s ({st['reason']}; {st['rejected_samples']} samples "
+            "rejected)" if st["state"] != "ok" else ""))
     print(f"results written to {args.out}")
     return 0 if res.success else 1
 

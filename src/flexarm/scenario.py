@@ -195,6 +195,15 @@ CHANNEL_KEYS = {
     "accelerometer": {"noise_std": (_NUM, RIG_DEFAULTS["accelerometer"]["noise_std"], 0.0,
                                     1e6)},
 }
+#: every channel's range and its injected faults (flexarm.arm.sensors.SensorSpec)
+_FAULT_KEYS = {"full_scale": (_NUM, math.inf, 1e-12, 1e12),
+               "dropout": ("pairs", [], None, None),
+               "stuck_at": (_NUM, math.inf, 0.0, 1e5),
+               "saturation": (_NUM, math.inf, 1e-12, 1e12),
+               "outlier_rate": (_NUM, 0.0, 0.0, 1e4),
+               "outlier_size": (_NUM, 0.0, 0.0, 1e12)}
+for _keys in CHANNEL_KEYS.values():
+    _keys.update(_FAULT_KEYS)
 TOP_KEYS = ("arm", "model", "controller", "reference", "disturbance", "simulation", "metrics",
             "sensors", "title", "description")
 
@@ -233,6 +242,16 @@ def _check(key, value, spec):
                 raise ConfigError(f"{key}[{i}] = {v!r} is not allowed; choose from "
                                   + ", ".join(lo))
         return list(vals)
+    if kind == "pairs":
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} = {value!r} is not a list of [start, duration] pairs")
+        for i, v in enumerate(value):
+            if (not isinstance(v, list) or len(v) != 2
+                    or not all(isinstance(a, int | float) and not isinstance(a, bool)
+                               and math.isfinite(a) for a in v) or v[0] < 0 or v[1] <= 0):
+                raise ConfigError(f"{key}[{i}] = {v!r} is out of range: must be [start >= 0, "
+                                  "duration > 0] (s)")
+        return [tuple(float(a) for a in v) for v in value]
     if kind == _LIST:
         vals = value if isinstance(value, list) else [value]
         out = []
@@ -496,6 +515,8 @@ class Scenario:
         out = run_metrics(res, m["settle_time"], self.reference, m["residual_delay"],
                           m["settling_band"], m["tip_vibration"])
         out["substeps"] = res.substeps
+        if "controller_status" in res.info:    # a block controller's gate (control.faults)
+            out["controller_status"] = dict(res.info["controller_status"])
         info = getattr(self.controller, "info", None)
         if info is not None:       # the rig's design: the derived settings of its rules
             for k in RIG_METRICS:

@@ -27,9 +27,19 @@ class _Spec:
 
 
 # Allowed ranges.  A zero beam length, stiffness or motor inertia makes the model
-# singular; tip mass and inertia may be zero.
+# singular; tip mass and inertia may be zero.  The plausibility bounds of a real
+# single-link arm (docs/model.md, "Plausible arms"):
+#: m: three times the longest manipulator link flown (SSRMS, 17 m booms)
+MAX_LENGTH = 50.0
+#: payload over link mass, m_p / (rho A L): beyond it the link is a massless spring to
+#: 0.1 % of the moving mass and a lumped model says the same, better conditioned
+MAX_MASS_RATIO = 1000.0
+#: L / h, the least slenderness of an Euler-Bernoulli beam: shear and rotary inertia
+#: (Timoshenko) lower the clamped mode i by about (beta_i L)^2 (h/L)^2 (1 + E/(kappa G))
+#: / 24: at L/h = 10, 0.6 % for the first mode and 10 % for the third
+MIN_SLENDERNESS = 10.0
 _SPECS: dict[str, _Spec] = {
-    "length": _Spec("m", 0.0, False, doc="beam length L"),
+    "length": _Spec("m", 0.0, False, MAX_LENGTH, True, doc="beam length L"),
     "thickness": _Spec("m", 0.0, False, doc="beam thickness h (strain at the surface is h/2 u'')"),
     "width": _Spec("m", 0.0, False, doc="beam width b"),
     "density": _Spec("kg/m^3", 0.0, False, doc="volumetric density of the beam material"),
@@ -121,6 +131,16 @@ class ArmParameters:
         else:
             md = _check_number("arm.modal_damping", md, _MODAL_DAMPING)
         object.__setattr__(self, "modal_damping", md)
+        if self.tip_mass > MAX_MASS_RATIO * self.beam_mass:
+            raise ConfigError(
+                f"arm.tip_mass = {self.tip_mass:g} is out of range: a single-link arm's "
+                f"payload is at most {MAX_MASS_RATIO:g} x its link's mass, here "
+                f"{MAX_MASS_RATIO * self.beam_mass:.4g} kg (docs/model.md, \"Plausible arms\")")
+        if self.length < MIN_SLENDERNESS * self.thickness:
+            raise ConfigError(
+                f"arm.thickness = {self.thickness:g} is out of range: an Euler-Bernoulli link "
+                f"is at most 1/{MIN_SLENDERNESS:g} of its length thick, here "
+                f"{self.length / MIN_SLENDERNESS:.4g} m (docs/model.md, \"Plausible arms\")")
 
     # Derived quantities -------------------------------------------------------------
     @property
@@ -185,7 +205,14 @@ class ArmParameters:
             if key not in known:
                 raise ConfigError(f"{prefix}.{key} is not a known arm parameter; known: "
                                   + ", ".join(known))
-        return cls(**table)
+        try:
+            return cls(**table)
+        except ConfigError as exc:
+            msg = str(exc)
+            if prefix != "arm" and msg.startswith("arm."):
+                # the checks name arm.<key>; the table checked may be another
+                raise ConfigError(prefix + msg[3:]) from None
+            raise
 
     @staticmethod
     def describe(key: str) -> str:

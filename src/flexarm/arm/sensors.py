@@ -31,7 +31,7 @@ Two measurement models share one interface (``size``, ``labels``, ``exact``,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -87,7 +87,8 @@ class Sensor:
             raise ConfigError("simulation.quantization must be one or two values >= 0 (rad)")
         return q
 
-    def noise_array(self, n_samples: int, n_states: int) -> np.ndarray:
+    def noise_array(self, n_samples: int, n_states: int,
+                    sample_time: float | None = None) -> np.ndarray:
         std = np.asarray(self.noise_std, float).ravel()
         if np.any(std < 0) or not np.all(np.isfinite(std)):
             raise ConfigError("simulation.noise_std must be >= 0")
@@ -108,10 +109,10 @@ class Sensor:
         ns = model.layout.size
         return np.eye(ns), np.zeros((ns, 1))
 
-    def kernel(self, model):
+    def kernel(self, model, sample_time: float | None = None):
         """No channels: the compiled loop then measures the full state."""
         ns = model.layout.size
-        return (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, ns)),
+        return (np.zeros(0, dtype=np.int64), np.zeros((3, 0)), np.zeros((0, ns)),
                 np.zeros(2 + 2 * model.n_modes + model.n_modes**2))
 
 
@@ -129,12 +130,28 @@ class SensorSpec:
         Standard deviation of additive Gaussian noise, in the channel's unit.
     position : float
         Strain gauge: distance of the gauge from the root, m (0 = at the root).
+    full_scale : float
+        The channel's range in its unit (inf: unbounded, the encoders' default): the
+        reading clips there, and the controller's gate rejects a reading at or beyond it.
+
+    Faults, injected for simulation (``docs/rig.md``, "Faults"): ``dropout``, pairs
+    (start, duration) in s during which the channel reads NaN; ``stuck_at``, the time
+    (s) from which it repeats its last reading (inf: never); ``saturation``, a bound the
+    reading clips at that the controller is not told of (inf: none); ``outlier_rate``
+    (1/s) spikes of +-``outlier_size``, seeded from the set's seed (a stream of their
+    own: the noise is the same with and without them).
     """
 
     kind: str
     counts_per_rev: int = 0
     noise_std: float = 0.0
     position: float = 0.0
+    full_scale: float = math.inf
+    dropout: tuple = ()
+    stuck_at: float = math.inf
+    saturation: float = math.inf
+    outlier_rate: float = 0.0
+    outlier_size: float = 0.0
 
     def __post_init__(self):
         key = f"sensors.{self.kind}"
@@ -156,6 +173,35 @@ class SensorSpec:
                               "must be >= 0 (m from the root)")
         if self.position and self.kind != "strain_gauge":
             raise ConfigError(f"{key}.position is for the strain gauge only")
+        for name in ("full_scale", "saturation"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v > 0 and not math.isnan(v)):
+                raise ConfigError(f"{key}.{name} = {v!r} is out of range: must be > 0 "
+                                  "(in the channel's unit; inf for none)")
+        if not (isinstance(self.stuck_at, int | float) and self.stuck_at >= 0
+                and not math.isnan(self.stuck_at)):
+            raise ConfigError(f"{key}.stuck_at = {self.stuck_at!r} is out of range: must be "
+                              ">= 0 (s; inf for never)")
+        for name in ("outlier_rate", "outlier_size"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{key}.{name} = {v!r} is out of range: must be >= 0")
+        pairs = []
+        for j, w in enumerate(self.dropout):
+            if (not isinstance(w, list | tuple) or len(w) != 2
+                    or not all(isinstance(v, int | float) and math.isfinite(v) for v in w)
+                    or w[0] < 0 or w[1] <= 0):
+                raise ConfigError(f"{key}.dropout[{j}] = {w!r} is out of range: must be "
+                                  "[start >= 0, duration > 0] (s)")
+            pairs.append((float(w[0]), float(w[1])))
+        object.__setattr__(self, "dropout", tuple(pairs))
+
+    @property
+    def faulty(self) -> bool:
+        """Whether any fault is injected on this channel."""
+        return bool(self.dropout or math.isfinite(self.stuck_at)
+                    or math.isfinite(self.saturation)
+                    or (self.outlier_rate > 0 and self.outlier_size > 0))
 
     @property
     def resolution(self) -> float:
@@ -234,6 +280,15 @@ class SensorSet:
     def size(self) -> int:
         return len(self.channels)
 
+    def design_view(self) -> SensorSet:
+        """The set a controller is designed for: seed 0, no injected faults and no
+        full-scale clip (a design does not depend on them; the runs do): the key of the
+        design caches."""
+        chans = tuple(replace(c, dropout=(), stuck_at=math.inf, saturation=math.inf,
+                              outlier_rate=0.0, outlier_size=0.0, full_scale=math.inf)
+                      for c in self.channels)
+        return replace(self, channels=chans, seed=0)
+
     @property
     def name(self) -> str:
         """The set as named in messages: '{motor_encoder, strain_gauge}'."""
@@ -295,12 +350,30 @@ class SensorSet:
             y = y + noise
         return self.quantize(y)
 
-    def noise_array(self, n_samples: int, n_states: int | None = None) -> np.ndarray:
-        """Seeded noise of every sample, (n_samples, size); (0, size) without noise."""
+    def noise_array(self, n_samples: int, n_states: int | None = None,
+                    sample_time: float | None = None) -> np.ndarray:
+        """Seeded noise of every sample, (n_samples, size); (0, size) without noise or
+        faults.  The injected dropouts (NaN) and outliers are added here, sample k at
+        t = k ``sample_time``."""
         std = self.noise_std
-        if not np.any(std > 0):
+        faulty = [i for i, c in enumerate(self.channels) if c.faulty]
+        if not np.any(std > 0) and not faulty:
             return np.zeros((0, self.size))
-        return np.random.default_rng(self.seed).standard_normal((n_samples, self.size)) * std
+        noise = (np.random.default_rng(self.seed).standard_normal((n_samples, self.size))
+                 * std)
+        if faulty and sample_time is None:
+            raise ConfigError("sensors: injected faults need the sample time")
+        t = np.arange(n_samples) * (sample_time or 0.0)
+        for i in faulty:
+            c = self.channels[i]
+            if c.outlier_rate > 0 and c.outlier_size > 0:
+                rng = np.random.default_rng([self.seed, 1, i])
+                hit = rng.random(n_samples) < c.outlier_rate * sample_time
+                sign = np.where(rng.random(n_samples) < 0.5, -1.0, 1.0)
+                noise[hit, i] += sign[hit] * c.outlier_size
+            for start, length in c.dropout:
+                noise[(t >= start - 1e-12) & (t < start + length - 1e-12), i] = np.nan
+        return noise
 
     def linearize(self, model, x0=None, tau_M: float = 0.0):
         """(C, D): y = C x + D tau_M to first order about (x0, tau_M), by complex step
@@ -315,11 +388,15 @@ class SensorSet:
         D = (self.exact(model, x0.astype(complex), tau_M + 1j * h).imag / h).reshape(-1, 1)
         return C, D
 
-    def kernel(self, model):
-        """(codes, steps, lin, ta) for the compiled measurement: channel codes,
+    def kernel(self, model, sample_time: float | None = None):
+        """(codes, chan, lin, ta) for the compiled measurement: channel codes,
         quantisation steps, the linear coefficient rows of the encoders and strain gauges
         (the accelerometer's row is unused: it is computed from the state's derivative),
-        and the tip kinematics of :func:`flexarm.arm.kernel.tip_kinematics`."""
+        and the tip kinematics of :func:`flexarm.arm.kernel.tip_kinematics`.
+
+        ``chan`` rows: 0 the quantisation step, 1 the bound the reading clips at (its
+        full scale, or an injected saturation below it), 2 the sample from which the
+        channel is stuck (-1: never), for ``sample_time`` (needed with ``stuck_at``)."""
         codes = np.array([_CODES[c.kind] for c in self.channels], dtype=np.int64)
         lin = np.zeros((self.size, model.layout.size))
         n = model.n_modes
@@ -331,4 +408,14 @@ class SensorSet:
             elif c.kind == "strain_gauge":
                 lin[i, 2:2 + n] = 0.5 * model.params.thickness * model.modes.shape(
                     c.position, 2)
-        return codes, self.resolution, lin, tip_kinematics(model)
+        chan = np.empty((3, self.size))
+        chan[0] = self.resolution
+        chan[1] = [min(c.full_scale, c.saturation) for c in self.channels]
+        for i, c in enumerate(self.channels):
+            if math.isfinite(c.stuck_at):
+                if not sample_time:
+                    raise ConfigError(f"sensors.{c.kind}.stuck_at needs the sample time")
+                chan[2, i] = math.ceil(c.stuck_at / sample_time - 1e-9)
+            else:
+                chan[2, i] = -1.0
+        return codes, chan, lin, tip_kinematics(model)

@@ -221,15 +221,18 @@ def block_closed_loop(blocks, sample_time, sensors, plant_model: ArmModel | None
 
 
 def block_response(blocks, sample_time, sensors, plant, zs, b_plant, b_block,
-                   channel: int) -> np.ndarray:
+                   channel: int, b_held: float = 0.0) -> np.ndarray:
     """c (z I - Acl)^-1 b at each z of ``zs`` on :func:`block_closed_loop`'s loop
     (``plant``: its :func:`sampled_plant`): measurement channel ``channel``'s reading for
-    an input entering the plant's state as ``b_plant`` and the block's as ``b_block``."""
+    an input entering the plant's state as ``b_plant``, the block's as ``b_block`` and,
+    with a computation delay, the torque held for the next sample as ``b_held``."""
     Acl, _, n = block_closed_loop(blocks, sample_time, sensors, None, plant)
     nc = blocks[0].shape[0]
     b = np.zeros(Acl.shape[0], dtype=complex)
     b[:n] = b_plant
     b[n:n + nc] = b_block
+    if Acl.shape[0] > n + nc:
+        b[n + nc:] = b_held
     c = plant[2][channel]
     eye = np.eye(Acl.shape[0])
     return np.array([c @ np.linalg.solve(z * eye - Acl, b)[:n] for z in zs])

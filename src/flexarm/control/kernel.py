@@ -172,7 +172,8 @@ def reference_value(t, rp, rtab, out):
     """Joint-angle reference and its first two derivatives at t.
 
     rp = [kind, a, b, c, d]: sine a sin(2 pi b t + c) + d; quintic from a to b starting
-    at c lasting d; table: linear interpolation of rtab columns (t, r, dr, ddr).
+    at c lasting d; table: linear interpolation of rtab columns (t, r, dr, ddr), held
+    past its end, or with a period a > 0 repeating its last period.
     """
     kind = int(rp[0])
     if kind == REF_SINE:
@@ -197,6 +198,9 @@ def reference_value(t, rp, rtab, out):
             out[2] = d / T**2 * (60.0 * tau - 180.0 * tau**2 + 120.0 * tau**3)
     elif kind == REF_TABLE:
         m = rtab.shape[0]
+        if rp[1] > 0.0 and t > rtab[m - 1, 0]:
+            # a periodic reference (rp[1] its period) repeats the table's last period
+            t = rtab[m - 1, 0] - rp[1] + (t - rtab[m - 1, 0]) % rp[1]
         if t <= rtab[0, 0]:
             k = 0
             f = 0.0
@@ -303,9 +307,167 @@ def control_step(t, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres, ha
     return tau
 
 
+# --- the measurement gate and the safe stop (flexarm.control.faults) -----------------
+# per-channel gate settings, gate[i, GC_*]
+# (GC_PRED: whether row i of Pz predicts the channel, else its last accepted deviation)
+# (GC_ORDER: the jump test on the first (1) or the second (2) difference of the reading)
+GC_RANGE, GC_JUMP, GC_STUCK_N, GC_STUCK_MOTION, GC_ENCODER, GC_PRED, GC_ORDER = range(7)
+GC_SIZE = 7
+# global settings, gpar[GP_*]: the table past its end (0 hold, P > 0 wrap the last P rows),
+# samples without a valid encoder before the stop, samples of the stop's torque ramp,
+# samples of jump rejections after which a channel is believed again
+GP_PERIOD, GP_STOP_N, GP_RAMP_N, GP_REACQ_N = range(4)
+GP_SIZE = 4
+# per-channel gate memory, gs[i, GS_*]
+(GS_LAST, GS_SAME, GS_MOTION, GS_REJ, GS_E, GS_ZREF, GS_SEEN, GS_ZACC, GS_ANCHOR,
+ GS_ZACC2) = range(10)
+GS_SIZE = 10
+# the controller's status, st[ST_*]
+(ST_STATE, ST_REASON, ST_CHANNEL, ST_TIME, ST_REJECTED, ST_NOENC, ST_K0, ST_TAU0,
+ ST_LASTTAU) = range(9)
+ST_SIZE = 9
+STATE_OK, STATE_DEGRADED, STATE_STOPPED = 0, 1, 2
+(REASON_NONE, REASON_NONFINITE, REASON_RANGE, REASON_JUMP, REASON_STUCK, REASON_NO_ENCODER,
+ REASON_TORQUE) = range(7)
+
+
+@njit(cache=True, inline="always")
+def table_row(k, n, period):
+    """Row of a per-sample table of n rows for sample k: k itself; past the end the last
+    row (a hold), or with ``period`` P > 0 the last P rows repeated (a periodic
+    reference)."""
+    if k < n:
+        return k
+    if period > 0 and period <= n:
+        return n - period + (k - n) % period
+    return n - 1
+
+
+@njit(cache=True, inline="always")
+def _note(st, state, reason, channel, t):
+    """Raise the status to ``state`` (never lower it); the first reason of a state is
+    the one kept."""
+    if state > st[ST_STATE]:
+        st[ST_STATE] = state
+        st[ST_REASON] = reason
+        st[ST_CHANNEL] = channel
+        st[ST_TIME] = t
+
+
+@njit(cache=True, inline="always")
+def gate_measurement(t, z, zref, kz, gate, gpar, Pz, xc, gs, st, e):
+    """The validity gate (:mod:`flexarm.control.faults`): e[i] = z[i] - zref[i] for an
+    accepted sample, else the prediction of that deviation (row i of Pz on (xc, the
+    accepted deviations), or the last accepted deviation).  A sample is rejected when it
+    is non-finite, beyond the channel's range, stuck (bit-identical for GC_STUCK_N
+    samples while its reference moved by more than GC_STUCK_MOTION; the deviation it had
+    when it first read that value is then the one held), or off its extrapolation from
+    the last accepted readings (constant, or with GC_ORDER 2 linear) by more than
+    GC_JUMP g^order, g the samples since (for at most GP_REACQ_N samples in a row: a
+    change that lasts is believed).  Returns whether an encoder sample was accepted
+    (True if the set has no encoder)."""
+    nz = z.shape[0]
+    m = xc.shape[0]
+    enc_ok = False
+    has_enc = False
+    for i in range(nz):
+        zi = z[i]
+        zr = zref[kz, i] if kz >= 0 else 0.0
+        reason = REASON_NONE
+        if not np.isfinite(zi):
+            reason = REASON_NONFINITE
+        elif abs(zi) > gate[i, GC_RANGE]:
+            reason = REASON_RANGE
+        else:
+            if gs[i, GS_SEEN] != 0.0 and zi == gs[i, GS_LAST]:
+                gs[i, GS_SAME] += 1.0
+                gs[i, GS_MOTION] += abs(zr - gs[i, GS_ZREF])
+            else:
+                gs[i, GS_SAME] = 0.0
+                gs[i, GS_MOTION] = 0.0
+                gs[i, GS_ANCHOR] = zi - zr
+            gs[i, GS_LAST] = zi
+            if gs[i, GS_SAME] >= gate[i, GC_STUCK_N] and \
+                    gs[i, GS_MOTION] > gate[i, GC_STUCK_MOTION]:
+                reason = REASON_STUCK
+                gs[i, GS_E] = gs[i, GS_ANCHOR]
+            elif gs[i, GS_SEEN] >= gate[i, GC_ORDER] and gs[i, GS_REJ] < gpar[GP_REACQ_N]:
+                # the reading against its extrapolation from the last accepted one (two)
+                g = 1.0 + gs[i, GS_REJ]
+                if gate[i, GC_ORDER] == 2.0:
+                    dev = zi - gs[i, GS_ZACC] - g * (gs[i, GS_ZACC] - gs[i, GS_ZACC2])
+                    bound = gate[i, GC_JUMP] * g * g
+                else:
+                    dev = zi - gs[i, GS_ZACC]
+                    bound = gate[i, GC_JUMP] * g
+                if abs(dev) > bound:
+                    reason = REASON_JUMP
+        gs[i, GS_ZREF] = zr
+        if reason == REASON_NONE:
+            e[i] = zi - zr
+            gs[i, GS_E] = e[i]
+            # the previous accepted reading, stepped to one sample before this one
+            gs[i, GS_ZACC2] = zi - (zi - gs[i, GS_ZACC]) / (1.0 + gs[i, GS_REJ]) \
+                if gs[i, GS_SEEN] > 0.0 else zi
+            gs[i, GS_ZACC] = zi
+            gs[i, GS_REJ] = 0.0
+            if gs[i, GS_SEEN] < 2.0:
+                gs[i, GS_SEEN] += 1.0
+        else:
+            gs[i, GS_REJ] += 1.0
+            st[ST_REJECTED] += 1.0
+            _note(st, STATE_DEGRADED, reason, i, t)
+        if gate[i, GC_ENCODER] != 0.0:
+            has_enc = True
+            if reason == REASON_NONE:
+                enc_ok = True
+    # the rejected channels' predictions: Pz's row on the block state and on the
+    # channels accepted this sample; the last accepted deviation where a row needs a
+    # channel that was rejected too
+    for i in range(nz):
+        if gs[i, GS_REJ] == 0.0:
+            continue
+        pred = gs[i, GS_E]
+        if gate[i, GC_PRED] != 0.0:
+            v = 0.0
+            ok = True
+            for j in range(m):
+                v += Pz[i, j] * xc[j]
+            for j in range(nz):
+                if Pz[i, m + j] != 0.0:
+                    if gs[j, GS_REJ] != 0.0:
+                        ok = False
+                    else:
+                        v += Pz[i, m + j] * e[j]
+            if ok:
+                pred = v
+        e[i] = pred
+    return enc_ok or not has_enc
+
+
+@njit(cache=True, inline="always")
+def stop_torque(k, gpar, st):
+    """The safe stop's torque at sample k: a linear ramp from the last torque commanded
+    to zero over GP_RAMP_N samples, then zero."""
+    n = gpar[GP_RAMP_N]
+    j = k - st[ST_K0]
+    if n > 0.0 and j < n:
+        return st[ST_TAU0] * (1.0 - j / n)
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _stop(t, k, reason, gpar, st):
+    _note(st, STATE_STOPPED, reason, -1, t)
+    st[ST_K0] = k
+    st[ST_TAU0] = st[ST_LASTTAU]
+    return stop_torque(k, gpar, st)
+
+
 @njit(cache=True)
 def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres, half_width,
-               Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, work):
+               Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, gate, gpar, Pz, gs, st,
+               work):
     """One sample of the block controller: feedforward + linear block + nonlinear law.
 
     ``tau = sat(tau_ff[k] + v_0 + law(y_law))``, where the linear block (any discrete LTI
@@ -318,8 +480,15 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     Row 0 of v is a torque (N m); further rows, if any, are a state estimate's deviation
     from the reference state, and the law then reads ``y_law = xref[k] + v[1:]``; without
     them it reads ``y``, the measured state (ideal measurement).  The law is
-    :func:`control_step` (code ``SLOW_NONE`` for none).  Tables hold their last row past
-    their end; an empty ``tff`` is zero feedforward.  ``taumax`` > 0 limits the total.
+    :func:`control_step` (code ``SLOW_NONE`` for none).  Past their end the tables
+    hold their last row, or repeat their last ``gpar[GP_PERIOD]`` rows (:func:`table_row`);
+    an empty ``tff`` is zero feedforward.  ``taumax`` > 0 limits the total.
+
+    Every sample first passes :func:`gate_measurement` (``gate``, ``gpar``, ``Pz``; memory
+    ``gs``): a rejected channel is replaced by its prediction, so that nothing non-finite
+    reaches the block's state.  Without a valid encoder sample for ``gpar[GP_STOP_N]``
+    samples, or on a non-finite torque, the controller stops (:func:`stop_torque`) and
+    stays stopped until reset; ``st`` holds the status.
     ``work``: scratch of at least ``len(e) + len(v) + len(xc) + len(y)``.
     """
     nz = z.shape[0]
@@ -329,15 +498,18 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     o_v = nz
     o_x = nz + nv
     o_y = o_x + m
-    kk = k
-    if kk > tff.shape[0] - 1:
-        kk = tff.shape[0] - 1
+    period = int(gpar[GP_PERIOD])
+    kk = table_row(k, tff.shape[0], period) if tff.shape[0] > 0 else -1
     tau_ff = tff[kk] if kk >= 0 else 0.0
-    kz = k
-    if kz > zref.shape[0] - 1:
-        kz = zref.shape[0] - 1
-    for i in range(nz):
-        work[i] = z[i] - (zref[kz, i] if kz >= 0 else 0.0)
+    kz = table_row(k, zref.shape[0], period) if zref.shape[0] > 0 else -1
+    if st[ST_STATE] == STATE_STOPPED:
+        return stop_torque(k, gpar, st)
+    if gate_measurement(t, z, zref, kz, gate, gpar, Pz, xc, gs, st, work):
+        st[ST_NOENC] = 0.0
+    else:
+        st[ST_NOENC] += 1.0
+        if gpar[GP_STOP_N] > 0.0 and st[ST_NOENC] >= gpar[GP_STOP_N]:
+            return _stop(t, k, REASON_NO_ENCODER, gpar, st)
     for i in range(nv):
         v = 0.0
         for j in range(m):
@@ -349,9 +521,7 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     if nv > 0:
         tau += work[o_v]
     if nv > 1:
-        kx = k
-        if kx > xref.shape[0] - 1:
-            kx = xref.shape[0] - 1
+        kx = table_row(k, xref.shape[0], period) if xref.shape[0] > 0 else -1
         for i in range(ns):
             work[o_y + i] = (xref[kx, i] if kx >= 0 else 0.0) + work[o_v + 1 + i]
         tau += control_step(t, work[o_y:o_y + ns], r, dr, ddr, cp, cs, kf, aq, tab, grid,
@@ -360,6 +530,9 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
         tau += control_step(t, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres,
                             half_width)
     tau = _sat(tau, taumax)
+    if not np.isfinite(tau):
+        return _stop(t, k, REASON_TORQUE, gpar, st)
+    st[ST_LASTTAU] = tau
     w = tau - tau_ff
     for i in range(m):
         a = Bw[i] * w

@@ -26,6 +26,7 @@ import numpy as np
 from ..arm import ArmModel
 from ..errors import ConfigError
 from . import kernel as ck
+from .faults import gate_arrays
 from .references import NoReference, Reference
 
 __all__ = ["Controller", "OpenLoop", "SMC", "FuzzySMC", "PD", "ComputedTorque",
@@ -103,7 +104,8 @@ class _Compiled(Controller):
             ns = self.model.layout.size
             self._blocks = (np.zeros((0, 0)), np.zeros((0, ns)), np.zeros(0),
                             np.zeros((0, 0)), np.zeros((0, ns)), np.zeros(0), np.zeros(0),
-                            np.zeros((0, ns)), np.zeros((0, ns)), 0.0)
+                            np.zeros((0, ns)), np.zeros((0, ns)), 0.0,
+                            *gate_arrays(None, ns, 0, self.sample_time))
         return self._blocks
 
     @property
@@ -136,6 +138,8 @@ class _Compiled(Controller):
         if self._work is None:
             self._work = np.empty(nz + blocks[3].shape[0] + blocks[5].shape[0] + ns)
         k = int(round(float(t) / self.sample_time))
+        if getattr(self, "past_end", "hold") == "refuse":
+            self.check_horizon(k + 1)
         return ck.block_step(float(t), k, z, y, buf[0], buf[1], buf[2], self._cp, self._cs,
                              self._kf, self._aq, self._ctab, self._grid, ck.RULES,
                              ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, *blocks, self._work)

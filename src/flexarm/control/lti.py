@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError, DesignError
 from . import kernel as ck
+from .faults import gate_arrays, status_of
 from .laws import _Compiled
 
 __all__ = ["LinearController", "Feedforward"]
@@ -125,7 +126,48 @@ class LinearController(_Compiled):
         else:
             self._cp[ck.CP_CODE] = ck.SLOW_NONE
         self._xc = np.zeros(m)
+        #: what step(t, z) does past the tables' end: "hold" their last row, "wrap"
+        #: (repeat their last period) or "refuse" (a one-line error)
+        self.past_end = "hold"
+        self.configure_gate()
         self.reset()
+
+    def configure_gate(self, jump=None, Pz=None, period: int = 0,
+                       past_end: str | None = None) -> None:
+        """The measurement gate and safe stop (:mod:`flexarm.control.faults`): ``jump``
+        the per-channel jump bounds (None: no jump or stuck test), ``Pz`` the block's
+        prediction of each channel's deviation (None: the last accepted one), ``period``
+        the rows the tables repeat past their end."""
+        nz = self.B.shape[1]
+        (self._gate, self._gpar, self._Pz, self._gs, self._st) = gate_arrays(
+            self.measurement, nz, self.A.shape[0], self.sample_time, jump, Pz, period)
+        if past_end is not None:
+            self.past_end = past_end
+
+    @property
+    def status(self) -> dict:
+        """The controller's status since the last reset (:mod:`flexarm.control.faults`):
+        ``state`` ("ok", "degraded", "stopped"), ``reason``, ``time`` (s) and
+        ``rejected_samples``."""
+        labels = ([c.kind for c in self.measurement.channels] if not self.measurement.ideal
+                  else self.measurement.labels(self.model))
+        return status_of(self._st, labels, self.sample_time)
+
+    @property
+    def table_samples(self) -> int:
+        """Samples the feedforward tables cover (0: none)."""
+        return max(self._tff.shape[0], self._zref.shape[0], self._xref.shape[0])
+
+    def check_horizon(self, n_samples: int) -> None:
+        """Refuse a run of ``n_samples`` past the tables' end when the design cannot say
+        what its reference does there (``past_end = "refuse"``)."""
+        n = self.table_samples
+        if self.past_end == "refuse" and n and n_samples > n:
+            raise ConfigError(
+                f"simulation.duration = {n_samples * self.sample_time:g} s runs past the "
+                f"controller's feedforward table ({(n - 1) * self.sample_time:g} s), and its "
+                "periodic reference has no whole number of samples per period to repeat: "
+                "design it for the run's duration")
 
     @classmethod
     def from_statespace(cls, sys, model, measurement, feedforward=None, torque_limit=None,
@@ -170,13 +212,16 @@ class LinearController(_Compiled):
         super().reset()
         if hasattr(self, "_xc"):
             self._xc[:] = 0.0
+            self._gs[:] = 0.0
+            self._st[:] = 0.0
             if self.law is not None:
                 self.law.reset()
                 self._cs[:] = self.law._cs
 
     def blocks(self):
         return (self.A, self.B, self.Bw, self.C, self.D, self._xc, self._tff, self._zref,
-                self._xref, 0.0 if self.torque_limit is None else self.torque_limit)
+                self._xref, 0.0 if self.torque_limit is None else self.torque_limit,
+                self._gate, self._gpar, self._Pz, self._gs, self._st)
 
     def settings(self) -> dict:
         d = {"type": self.name, "states": int(self.A.shape[0]),

@@ -98,15 +98,17 @@ def _shift_at(blocks, sensors, model, sample_time, zs, direct, plant):
     """T(z) at each z of ``zs``: a shift of the joint reference to the joint encoder's
     reading on the sampled loop of ``blocks`` around ``model`` (``plant``: its sampled
     plant, or None); ``direct`` as in :func:`shift_reference`."""
-    if int(sensors.delay):
-        raise ConfigError("a reference shift's loop response with sensors.delay = 1 is not "
-                          "supported; allowed: 0")
     A, B, Bw, C, D = blocks
     j = _channel(sensors, "joint_encoder", "a reference shift")
     if plant is None:
         plant = analysis.sampled_plant(model, sample_time, sensors)
-    # a shift +rho of the reference is -rho on the block's joint input
+    # a shift +rho of the reference is -rho on the block's joint input; its direct
+    # torque reaches the plant now, or with a computation delay at the next sample
     dj = D[0, j] if direct else 0.0
+    if int(sensors.delay):
+        return analysis.block_response(blocks, sample_time, sensors, plant, zs,
+                                       np.zeros(plant[1].shape[0]), -B[:, j] - Bw * dj, j,
+                                       b_held=-dj)
     return analysis.block_response(blocks, sample_time, sensors, plant, zs,
                                    -plant[1][:, 0] * dj, -B[:, j] - Bw * dj, j)
 

@@ -224,6 +224,11 @@ class PlannedReference(TableReference):
     def move_end(self) -> float | None:
         return self.t_move_end
 
+    def kernel(self):
+        """The table; a plan that joins a sine repeats the sine's last period past it."""
+        period = 1.0 / self.sine.frequency if self.sine is not None else 0.0
+        return np.array([REF_TABLE, period, 0.0, 0.0, 0.0]), self.table
+
 
 def read_csv_columns(path, key: str, required=("t",)) -> dict[str, np.ndarray]:
     """Read a numeric CSV with a header into columns; one-line errors naming ``key``."""

@@ -86,6 +86,7 @@ from . import feedforward as ff
 from . import transition as tr
 from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
+from .faults import jump_bounds
 from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
@@ -632,9 +633,9 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
     * anti-windup: the first integral bleeds a fraction 1 - exp(-omega_0 Ts) of the cut
       torque per sample.
     """
-    if int(sensors.delay):
-        raise ConfigError("controller.rig.feedback = 'servo' has no model of a computation "
-                          "delay: it needs sensors.delay = 0")
+    # a computation delay (sensors.delay = 1) is in every loop closed here
+    # (analysis.block_closed_loop): the bandwidth rule, the internal model's placement
+    # and the harmonic errors all see the torque one sample late
     Ts = rules.sample_time
     wcl = clamped_frequencies(model)
     if wcl.size < 2:
@@ -843,14 +844,15 @@ def _servo_only(params, n_modes, nonlinearity, sensors, task, rules, tic):
     model = ArmModel(params, n_modes, nonlinearity)
     blocks, servo_info = _servo_design(model, sensors, task, rules)
     tab, ref, ff_info, path = _plan(params, n_modes, nonlinearity, task, rules)
-    x_ref, z_ref, tau = _reference_tables(model, sensors, tab, rules, 0)
+    delay = int(sensors.delay)
+    x_ref, z_ref, tau = _reference_tables(model, sensors, tab, rules, delay)
     info = {"feedback": "servo", "sample_time": rules.sample_time,
-            "torque_limit": rules.torque_limit, "delay": 0,
+            "torque_limit": rules.torque_limit, "delay": delay,
             "reference_state": rules.reference_state, **ff_info, **servo_info,
             "design_seconds": time.perf_counter() - tic}
     return {"model": model, "blocks": blocks, "ff": (tau, x_ref, z_ref), "x_ref": x_ref,
             "ref": ref, "law": None, "kf": None, "reg": None, "info": info, "path": path,
-            "delay": 0}
+            "delay": delay}
 
 
 def _auto(model, sensors, task, rules, coefficients):
@@ -891,7 +893,7 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
     rules = rules.for_model(model)
     if feedback == "auto":
         return _auto(model, sensors, task, rules, coefficients)
-    key_sensors = replace(sensors, seed=0)
+    key_sensors = sensors.design_view() if not sensors.ideal else sensors
     d = _design(model.params, model.n_modes, model.nonlinearity, key_sensors, task, rules,
                 feedback)
     (tau, x, z), ref, x_ref, info = d["ff"], d["ref"], d["x_ref"], dict(d["info"])
@@ -922,4 +924,33 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
                          info=info, name={"lqg": "rig", "composite": "rig_composite",
                                           "servo": "rig_servo"}[feedback],
                          x_reference=x_ref)
+    _gate(ctrl, sensors, task, rules, z, d["kf"])
     return ctrl, dict(info)
+
+
+def _gate(ctrl, sensors, task, rules, z_ref, kf):
+    """The design's measurement gate (:mod:`flexarm.control.faults`): the jump bounds
+    from its reference table, the Kalman filter's predicted measurement where it has one,
+    and what its tables do past their end: a move's rest is held, a sine's last period
+    repeats (refused when the period is not a whole number of samples)."""
+    period, past = 0, "hold"
+    if task.kind == "sine":
+        P = 1.0 / (task.frequency * rules.sample_time)
+        if abs(P - round(P)) <= 1e-9 * P and round(P) <= z_ref.shape[0]:
+            period, past = int(round(P)), "wrap"
+        else:
+            past = "refuse"
+    m, nz = ctrl.A.shape[0], sensors.size
+    Pz = np.zeros((nz, m + nz))
+    if kf is not None:
+        Pz[:, :kf.em.nx] = kf.em.C
+    else:
+        # the servo: each encoder from the other through the gear ratio
+        kinds = [c.kind for c in sensors.channels]
+        if "motor_encoder" in kinds and "joint_encoder" in kinds:
+            iM, iJ = kinds.index("motor_encoder"), kinds.index("joint_encoder")
+            N = ctrl.model.params.gear_ratio
+            Pz[iJ, m + iM] = 1.0 / N
+            Pz[iM, m + iJ] = N
+    ctrl.configure_gate(jump_bounds(sensors, z_ref, ctrl.model, rules.torque_limit,
+                                    rules.sample_time), Pz, period, past)

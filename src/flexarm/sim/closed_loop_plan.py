@@ -77,7 +77,8 @@ def _quiet(sensors):
     """The same channels without noise or quantisation (the design runs' measurement)."""
     if sensors.ideal:
         return sensors
-    chans = tuple(replace(c, noise_std=0.0, counts_per_rev=0) for c in sensors.channels)
+    chans = tuple(replace(c, noise_std=0.0, counts_per_rev=0)
+                  for c in sensors.design_view().channels)
     return replace(sensors, channels=chans)
 
 
@@ -251,7 +252,7 @@ def closed_loop_plan(model, sensors, task: RigTask, rules: RigRules | None = Non
         payloads = ((model.params.tip_mass,) if task.kind == "path" else
                     lobatto_payloads(*rules.payload_range, rules.payload_models))
     payloads = tuple(float(m) for m in payloads)
-    key_sensors = replace(sensors, seed=0)
+    key_sensors = sensors.design_view() if not sensors.ideal else sensors
     args = (model.params, model.n_modes, model.nonlinearity, key_sensors)
     if task.kind == "sequence":
         # each move planned on its own, from rest at 0 at t = 0: the arm is the same at

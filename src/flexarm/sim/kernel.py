@@ -51,12 +51,16 @@ def _finite_and_bounded(x, bounds, N):
 
 
 @njit(cache=True, inline="always")
-def _measure_rig(x, dx, k, noise, codes, resolution, lin, ta, z):
+def _measure_rig(x, dx, k, noise, codes, chan, lin, ta, z):
     """z = the rig's channels: linear rows (encoders, gauges) or the accelerometer (from
     dx/dt at the sample instant, under the torque held over the sample before), plus
-    noise[k], quantised."""
+    noise[k] (which carries the injected dropouts and outliers), clipped at the injected
+    saturation ``chan[1]`` and quantised at ``chan[0]``; from sample ``chan[2]`` (>= 0) a
+    stuck channel keeps its last value (:meth:`flexarm.arm.SensorSet.kernel`)."""
     ns = x.shape[0]
     for i in range(codes.shape[0]):
+        if chan[2, i] >= 0.0 and k >= chan[2, i]:
+            continue
         if codes[i] == CH_ACCELEROMETER:
             v = tip_normal_acceleration(x, dx, ta)
         else:
@@ -65,16 +69,21 @@ def _measure_rig(x, dx, k, noise, codes, resolution, lin, ta, z):
                 v += lin[i, j] * x[j]
         if noise.shape[0] > 0:
             v += noise[k, i]
-        if resolution[i] > 0.0:
-            v = np.round(v / resolution[i]) * resolution[i]
+        if v > chan[1, i]:
+            v = chan[1, i]
+        elif v < -chan[1, i]:
+            v = -chan[1, i]
+        if chan[0, i] > 0.0:
+            v = np.round(v / chan[0, i]) * chan[0, i]
         z[i] = v
 
 
 @njit(cache=True)
 def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pphi, pD, pb,
                 pS, em, et, er, ex, ez, wk, nm, dp, entry, method, etd, cp, cs, kf, aq, ctab,
-                grid, rules, centres, half_width, rp, rtab, noise, quant, codes, steps, lin,
-                ta, Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, delay, bounds, out_t,
+                grid, rules, centres, half_width, rp, rtab, noise, quant, codes, chan, lin,
+                ta, Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, gate, gpar, Pz, gs, st,
+                delay, bounds, out_t,
                 out_x, out_tau, out_ref, out_z, x_last):
     """Run ``n_samples`` controller periods; record every ``rec_sub`` substeps.
 
@@ -96,7 +105,7 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
         need_dx = need_dx or codes[i] == CH_ACCELEROMETER
     nz = codes.shape[0] if rig else ns
     y = np.empty(ns)
-    z = np.empty(nz)
+    z = np.zeros(nz)
     bwork = np.empty(nz + Cc.shape[0] + xc.shape[0] + ns)
     work = np.empty((WORK_ROWS, ns))
     nw = np.empty((4, ns // 2))
@@ -120,7 +129,7 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
             n_this = n_sub
             reference_value(t, rp, rtab, ref)
             if rig:
-                _measure_rig(x, work[0], k, noise, codes, steps, lin, ta, z)
+                _measure_rig(x, work[0], k, noise, codes, chan, lin, ta, z)
                 for i in range(ns):
                     y[i] = np.nan   # a law must not read the state behind the rig's sensors
             else:
@@ -132,7 +141,7 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
                     out_z[k, i] = z[i]
             tau_c = block_step(t, k, z, y, ref[0], ref[1], ref[2], cp, cs, kf, aq, ctab, grid,
                                rules, centres, half_width, Ac, Bc, Bw, Cc, Dc, xc, tff, zref,
-                               xref, taumax, bwork)
+                               xref, taumax, gate, gpar, Pz, gs, st, bwork)
             if delay:
                 tau = pending
                 pending = tau_c

@@ -39,6 +39,10 @@ def _check_duration(duration, sample_time):
     return n
 
 
+#: the most integrator substeps per controller sample a run may need (docs/model.md)
+MAX_SUBSTEPS = 2000
+
+
 def simulate(plant: _Plant, controller: Controller, duration: float,
              disturbance: Disturbance | None = None, x0=None,
              integrator: RK4 | ETD4 | None = None,
@@ -83,7 +87,13 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     sensor = _measurement(controller, sensor, model)
     Ts = float(controller.sample_time)
     n_samples = _check_duration(duration, Ts)
-    n_sub, rec_sub = recorder.layout(Ts, integrator.substeps(plant, Ts))
+    n_sub_needed = integrator.substeps(plant, Ts)
+    if n_sub_needed > MAX_SUBSTEPS:
+        raise ConfigError(
+            f"model.n_modes = {model.n_modes}: the plant's fastest mode needs "
+            f"{n_sub_needed} {integrator.name} substeps per {Ts:g} s sample, more than "
+            f"{MAX_SUBSTEPS}: use fewer modes (docs/model.md, \"Plausible arms\")")
+    n_sub, rec_sub = recorder.layout(Ts, n_sub_needed)
     ns = plant.state_size
     x = model.rest_state() if x0 is None else np.array(x0, dtype=float)
     if x.shape != (ns,):
@@ -105,9 +115,9 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     etd = integrator.matrices(plant, Ts / n_sub)
     dp = disturbance.kernel()
     entry = disturbance.entry_code
-    noise = sensor.noise_array(n_samples, ns)
+    noise = sensor.noise_array(n_samples, ns, sample_time=Ts)
     quant = sensor.quant_array() if sensor.ideal else np.zeros(2)
-    channels = sensor.kernel(model)
+    channels = sensor.kernel(model, Ts)
     x_last = np.empty(ns)
     bounds = divergence_bounds(model)
     controller.reset()
@@ -127,6 +137,8 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         rp, rtab = reference.kernel()
     else:
         rp, rtab = np.array([0.0, 0, 0, 0, 0]), np.zeros((2, 4))
+    if callable(getattr(controller, "check_horizon", None)):
+        controller.check_horizon(n_samples)
     if isinstance(controller, _Compiled) and not force_python:
         cp, cs, kf, aq, ctab, grid = controller.kernel()
         status, nrec, k_bad = closed_loop(
@@ -157,9 +169,17 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         if raise_on_divergence:
             raise SimulationDiverged(message, tb, last)
     n_meas = min(n_samples, k_bad + 1) if status != STATUS_OK else n_samples
+    info = {"x_final": x_last}
+    ctrl_status = getattr(controller, "status", None)
+    if isinstance(ctrl_status, dict):
+        info["controller_status"] = ctrl_status
+        if ctrl_status["state"] != "ok":
+            message += (f"; controller {ctrl_status['state']} at t = "
+                        f"{ctrl_status['time']:.4g} s ({ctrl_status['reason']}; "
+                        f"{ctrl_status['rejected_samples']} samples rejected)")
     return SimulationResult(out_t[:nrec].copy(), out_x[:nrec].copy(), out_tau[:nrec].copy(),
                             out_ref[:nrec].copy(), int(status), message, model, plant.name, Ts,
-                            n_sub, disturbance, has_ref, {"x_final": x_last},
+                            n_sub, disturbance, has_ref, info,
                             z=out_z[:n_meas].copy(), z_labels=list(sensor.labels(model)))
 
 
@@ -200,7 +220,7 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                  entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
                  x_last, method, etd):
     """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
-    channels = None if sensor.ideal else sensor.kernel(plant.model)
+    channels = None if sensor.ideal else sensor.kernel(plant.model, Ts)
     x = x0.copy()
     work = np.empty((pk.WORK_ROWS, x.size))
     nw = np.empty((4, x.size // 2))
@@ -220,8 +240,10 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                 if quant[i] > 0:
                     z[i] = np.round(z[i] / quant[i]) * quant[i]
         else:
-            z = _rig_measurement(channels, sensor.needs_acceleration, arrays, t, x, held, dp,
-                                 entry, noise[k] if noise.shape[0] else None)
+            z_new = _rig_measurement(channels, sensor.needs_acceleration, arrays, t, x, held,
+                                     dp, entry, noise[k] if noise.shape[0] else None)
+            stuck = (channels[1][2] >= 0) & (k >= channels[1][2])
+            z = np.where(stuck, out_z[k - 1] if k else 0.0, z_new)
         out_z[k] = z
         tau_c = float(controller.step(t, z))
         if sensor.delay:
@@ -265,7 +287,7 @@ def _rig_measurement(channels, needs_acc, arrays, t, x, held, dp, entry, noise):
     """The rig's channels at t, as the compiled loop measures them: the accelerometer
     from the compiled dx/dt under the held torque and the disturbance at t.
     ``channels`` is ``sensor.kernel(model)`` and ``arrays`` the plant's, built once."""
-    codes, steps, lin, ta = channels
+    codes, chan, lin, ta = channels
     z = lin @ x
     if needs_acc:
         dx = np.empty(x.size)
@@ -273,6 +295,8 @@ def _rig_measurement(channels, needs_acc, arrays, t, x, held, dp, entry, noise):
         z[codes == pk.CH_ACCELEROMETER] = pk.tip_normal_acceleration(x, dx, ta)
     if noise is not None:
         z = z + noise
+    z = np.clip(z, -chan[1], chan[1])
+    steps = chan[0]
     q = steps > 0
     z[q] = np.round(z[q] / steps[q]) * steps[q]
     return z
