@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: demo test test-matrix bench lint install clean readme-img
+.PHONY: demo test test-long bench lint install clean readme-img
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,10 +26,11 @@ readme-img: demo
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# the rig design across the arm family of issue 21 (tests/test_family.py): some 3 minutes
-# of designs on two cores, kept out of the suite's 10 minutes; CI runs it after make test
-test-matrix: $(STAMP)
-	$(BIN)/python -m pytest -q -m matrix tests/test_family.py
+# the long checks, kept out of the suite's 10 minutes; CI runs them after make test: the
+# rig design across the arm family of issue 21 (tests/test_family.py, some 3 minutes of
+# designs on two cores) and the tests marked long (oracle comparisons, long holds)
+test-long: $(STAMP)
+	$(BIN)/python -m pytest -q -m 'matrix or long' tests
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

@@ -463,6 +463,40 @@ def bench_memory():
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+# --- 6b: a long hold (issue 24): memory bounded by the record, time linear in duration --
+def bench_long_hold(durations=(200.0, 2000.0)):
+    """``flexarm simulate`` of rig_rest_to_rest.toml held for each duration at
+    record_rate = 100 Hz, each in its own process (its peak RSS, its wall time); the
+    ratio of the wall time per simulated second between the longest and the shortest is
+    1 for a run whose time is linear in its duration."""
+    base = (ROOT / "scenarios" / "rig_rest_to_rest.toml").read_text()
+    out = {}
+    for dur in durations:
+        with tempfile.TemporaryDirectory() as d:
+            scen = Path(d) / "hold.toml"
+            scen.write_text(base.replace("duration = 3.5",
+                                         f"duration = {dur:g}\nrecord_rate = 100"))
+            code = ("import resource, sys, time; from flexarm.cli import main; "
+                    "t = time.perf_counter(); rc = main(sys.argv[1:]); "
+                    "print('BENCH', time.perf_counter() - t, "
+                    "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, rc)")
+            # the first run designs (or reads the design cache); time the simulation of a
+            # second process that reads it
+            for _ in range(2):
+                p = subprocess.run([sys.executable, "-c", code, "simulate", str(scen), "--out",
+                                    str(Path(d) / "o")], capture_output=True, text=True,
+                                   cwd=ROOT)
+            line = [x for x in p.stdout.splitlines() if x.startswith("BENCH")]
+            if p.returncode or not line:
+                return {"error": (p.stderr or p.stdout)[-400:]}
+            _, wall, rss, rc = line[-1].split()
+            out[f"{dur:g}"] = {"wall_s": float(wall), "peak_rss_GB": float(rss)}
+    lo, hi = out[f"{min(durations):g}"], out[f"{max(durations):g}"]
+    out["time_per_s_ratio"] = ((hi["wall_s"] / max(durations))
+                               / (lo["wall_s"] / min(durations)))
+    return out
+
+
 # --- 7: flexarm animate ---------------------------------------------------------------------
 def bench_animation(reps, dur=5.0, fps=25.0):
     """``animate`` of the re-tuned closed loop (5 s at 25 fps: 125 frames), GIF and MP4."""
@@ -738,6 +772,18 @@ def report(r):
               f"{mem['tracemalloc_retained_MB']:.1f} MB); max RSS {mem['maxrss_before_MB']:.0f} "
               f"MB before, {mem['maxrss_after_MB']:.0f} MB after (growth "
               f"{mem['maxrss_growth_MB']:.1f} MB), in a fresh subprocess."]
+    lh = r.get("long_hold", {})
+    L += ["", "## A long hold: `flexarm simulate` of rig_rest_to_rest.toml at record_rate = "
+          "100 Hz", ""]
+    if "error" in lh:
+        L.append(f"failed: {lh['error']}")
+    elif lh:
+        L += ["| duration | wall (simulate, design cached) | peak RSS |", "|---|---|---|"]
+        L += [f"| {k} s | {v['wall_s']:.1f} s | {v['peak_rss_GB']:.2f} GB |"
+              for k, v in lh.items() if isinstance(v, dict)]
+        L += ["", f"Wall time per simulated second, longest over shortest: "
+              f"{lh['time_per_s_ratio']:.2f} (1 = linear in the duration; the shorter run "
+              "carries the fixed cost of start-up and compilation)."]
     L += ["", "## Animation: `flexarm animate`", "",
           f"The closed loop above, {an['simulated_s']:g} s drawn at {an['fps']:g} fps, "
           f"{an['size_px'][0]} x {an['size_px'][1]} px: the arm, its trace and the two insets "
@@ -759,6 +805,8 @@ def report(r):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions, no reproduce")
+    ap.add_argument("--long", action="store_true",
+                    help="also the 20000 s hold of issue 24 (some 6 minutes)")
     a = ap.parse_args(argv)
     import numba
 
@@ -776,6 +824,8 @@ def main(argv=None):
                 ("rhs_profile", bench_rhs_profile),
                 ("step", bench_step),
                 ("memory", bench_memory),
+                ("long_hold", (lambda: bench_long_hold((200.0, 2000.0, 20000.0))) if a.long
+                 else bench_long_hold),
                 ("animation", lambda: bench_animation(2 if a.quick else 3)),
                 ("cli", lambda: bench_cli(not a.quick))]
     for key, fn in sections:

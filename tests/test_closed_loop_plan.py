@@ -183,6 +183,7 @@ def test_flexarm_simulate_says_what_the_plan_cost(tmp_path, capsys):
     assert 0 < closed < 5e-6 and closed < opened
 
 
+@pytest.mark.long
 def test_the_move_then_20_s_of_hold_on_an_n8_plant_does_not_grow(model, planned):
     """Issue 12's many-mode target: the n = 2 design on an n = 8 plant with modal damping
     0.001, E(t) on, rig sensors: the move, then 20 s at 1 rad.  Per 4 s block from 1.5 s

@@ -177,6 +177,7 @@ def test_default_quadrature_converged(n):
 
 # --- energy -------------------------------------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.long
 def test_energy_conserved_over_10_s():
     """Undamped, unforced, from 20 cm of tip deflection with the hub at 12 rad/s and the
     gear twisted by 2 mrad: T + V constant to 1e-9 relative over 10 s (DOP853 rtol 1e-11

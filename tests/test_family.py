@@ -5,7 +5,7 @@ by a computation of its own.
 
 The cases run in two worker processes (the machine's two cores): some 2-3 minutes of
 designs and runs in all, so the module is marked ``matrix`` and kept out of ``make test``;
-``make test-matrix`` runs it, and so does CI."""
+``make test-long`` runs it, and so does CI."""
 
 import math
 import multiprocessing

@@ -36,6 +36,9 @@ from geometric_beam import (
     run_spin_up_flexarm,
 )
 
+# the oracle runs take ~2 minutes on two cores: make test-long (CI runs it)
+pytestmark = pytest.mark.long
+
 P = fa.TABLE_I
 N_MODES = (2, 4, 6)  # the table in docs/fidelity.md has 2..6
 CASE_IDS = [c.name for c in OPEN_LOOP_CASES]

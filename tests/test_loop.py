@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 
+import flexarm as fa
 from flexarm import (
     PD,
     SMC,
@@ -361,3 +362,57 @@ def test_a_python_controller_run_is_measured_against_its_reference():
     m_py, m_c = run_metrics(py_run, 0.5), run_metrics(ref_run, 0.5)
     assert m_py["max_abs_error_deg"] == pytest.approx(m_c["max_abs_error_deg"], rel=1e-9)
     assert m_py["max_abs_error_deg"] < 1.0
+
+
+def test_a_run_in_chunks_is_the_run_in_one(monkeypatch):
+    """The compiled loop runs in chunks (progress, memory): the torque held, the one
+    pending with a delay and the accelerometer's dx/dt pass from chunk to chunk, so a
+    run cut every 37 ms equals the run in one piece bit for bit (the rig's sensors with
+    a delay and a stuck channel, whose sample index is the run's, not the chunk's)."""
+    from flexarm.arm import SensorSet
+    from flexarm.control.rig import RigTask, design_rig
+    from flexarm.sim import loop
+
+    model = fa.ArmModel(fa.TABLE_I, 2)
+    sensors = SensorSet.rig(delay=1, joint_encoder={"stuck_at": 0.2},
+                            accelerometer={"outlier_rate": 30.0, "outlier_size": 5.0})
+    ctrl, _ = design_rig(model, sensors, RigTask.rest_to_rest(duration=3.5))
+    E = fa.Disturbance(20.0, 1.0, entry="acceleration")
+    runs = []
+    for seconds in (10.0, 0.037):
+        monkeypatch.setattr(loop, "CHUNK_SECONDS", seconds)
+        runs.append(fa.simulate(fa.FlexiblePlant(model), ctrl, 0.4, E,
+                                recorder=fa.Recorder(500)))
+    a, b = runs
+    for name in ("t", "y", "tau", "ref", "z"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.info["controller_status"] == b.info["controller_status"]
+
+
+def test_progress_on_stderr_for_a_long_run(monkeypatch, capsys):
+    """A run that takes more than PROGRESS_AFTER wall seconds shows a bar on stderr
+    (forced here with progress=True and the threshold at 0); the default shows none."""
+    from flexarm.sim import loop
+
+    model = fa.ArmModel(fa.TABLE_I, 2)
+    ctrl = fa.OpenLoop([0.0], [0.0], model)
+    monkeypatch.setattr(loop, "PROGRESS_AFTER", 0.0)
+    monkeypatch.setattr(loop, "CHUNK_SECONDS", 0.05)
+    fa.simulate(fa.FlexiblePlant(model), ctrl, 0.5, progress=True)
+    assert "simulating" in capsys.readouterr().err
+    fa.simulate(fa.FlexiblePlant(model), ctrl, 0.5)
+    assert capsys.readouterr().err == ""
+
+
+def test_a_record_that_cannot_fit_is_refused_before_the_run(monkeypatch):
+    """The record's size is known before the run: more than 80 % of the free memory is
+    refused in one line naming the duration and the record rate."""
+    from flexarm.sim import loop
+
+    model = fa.ArmModel(fa.TABLE_I, 2)
+    monkeypatch.setattr(loop, "_available_bytes", lambda: 10_000_000)
+    with pytest.raises(fa.ConfigError) as err:
+        fa.simulate(fa.FlexiblePlant(model), fa.OpenLoop([0.0], [0.0], model), 100.0)
+    msg = str(err.value)
+    assert "\n" not in msg and "simulation.duration = 100 s" in msg \
+        and "simulation.record_rate = 1000 Hz" in msg

@@ -179,6 +179,11 @@ def cmd_simulate(args) -> int:
 
     path = Path(args.scenario)
     settings = resolve(load_toml(path), path.parent)
+    if settings["controller"]["type"] == "rig" and sys.stderr.isatty():
+        # the one design that takes seconds: say so before it starts, not after
+        print("flexarm: designing the rig controller (a move's closed-loop plan takes up "
+              "to a minute the first time, then comes from the design cache)",
+              file=sys.stderr, flush=True)
     sc = build(settings)
     info = getattr(sc.controller, "info", None) or {}
     if info.get("plan") == "closed_loop":
@@ -189,7 +194,7 @@ def cmd_simulate(args) -> int:
         print(f"the move's path, planned on the closed loop: {how}; worst design-run tip "
               f"residual {max(info['plan_closed_loop_residual_tip_m']):.2g} m, open-loop "
               f"plan {max(info['plan_open_loop_residual_tip_m']):.2g} m")
-    res = sc.run()
+    res = sc.run(progress=None)
     metrics = sc.metrics(res)
     metrics["plant"] = res.plant
     metrics["nonlinearity"] = sc.model.nonlinearity

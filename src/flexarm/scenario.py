@@ -504,10 +504,12 @@ class Scenario:
     def reference(self):
         return getattr(self.controller, "reference", NoReference())
 
-    def run(self):
-        """Simulate the scenario: the :class:`flexarm.sim.SimulationResult`."""
+    def run(self, progress: bool | None = False):
+        """Simulate the scenario: the :class:`flexarm.sim.SimulationResult`;
+        ``progress`` as in :func:`flexarm.simulate`."""
         return simulate(self.plant, self.controller, self.duration, self.disturbance,
-                        self.x0, self.integrator, self.recorder, self.sensor)
+                        self.x0, self.integrator, self.recorder, self.sensor,
+                        progress=progress)
 
     def metrics(self, res) -> dict:
         """The run's metrics with the scenario's ``[metrics]`` settings."""

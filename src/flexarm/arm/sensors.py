@@ -89,15 +89,17 @@ class Sensor:
 
     def noise_array(self, n_samples: int, n_states: int,
                     sample_time: float | None = None) -> np.ndarray:
+        return self.noise_stream(sample_time, n_states).next(n_samples)
+
+    def noise_stream(self, sample_time: float | None = None, n_states: int | None = None):
+        """The state noise chunk by chunk (:class:`NoiseStream`'s interface)."""
         std = np.asarray(self.noise_std, float).ravel()
         if np.any(std < 0) or not np.all(np.isfinite(std)):
             raise ConfigError("simulation.noise_std must be >= 0")
-        if not np.any(std > 0):
-            return np.zeros((0, n_states))
-        if std.size not in (1, n_states):
+        if np.any(std > 0) and std.size not in (1, n_states):
             raise ConfigError(f"simulation.noise_std needs 1 or {n_states} values")
-        rng = np.random.default_rng(self.seed)
-        return rng.standard_normal((n_samples, n_states)) * std
+        return _StateNoise(np.random.default_rng(self.seed), std, n_states,
+                           bool(np.any(std > 0)))
 
     def labels(self, model) -> list[str]:
         return model.layout.names()
@@ -114,6 +116,52 @@ class Sensor:
         ns = model.layout.size
         return (np.zeros(0, dtype=np.int64), np.zeros((3, 0)), np.zeros((0, ns)),
                 np.zeros(2 + 2 * model.n_modes + model.n_modes**2))
+
+
+class _StateNoise:
+    def __init__(self, rng, std, n_states, active):
+        self.rng, self.std, self.n_states, self.active = rng, std, n_states, active
+
+    def next(self, n: int) -> np.ndarray:
+        if not self.active:
+            return np.zeros((0, self.n_states))
+        return self.rng.standard_normal((n, self.n_states)) * self.std
+
+
+class NoiseStream:
+    """A sensor set's seeded noise and injected faults, sample after sample
+    (:meth:`SensorSet.noise_stream`): the Gaussian noise from ``default_rng(seed)``, each
+    channel's outliers from streams of their own (their times and their signs apart), so
+    that the rows do not depend on how a run is cut into chunks."""
+
+    def __init__(self, sensors, faulty, sample_time):
+        self.std = sensors.noise_std
+        self.size = sensors.size
+        self.channels = sensors.channels
+        self.faulty = faulty
+        self.sample_time = sample_time
+        self.active = bool(np.any(self.std > 0) or faulty)
+        self.k = 0
+        self.rng = np.random.default_rng(sensors.seed)
+        self.spikes = {i: (np.random.default_rng([sensors.seed, 1, i]),
+                           np.random.default_rng([sensors.seed, 2, i])) for i in faulty}
+
+    def next(self, n: int) -> np.ndarray:
+        if not self.active:
+            return np.zeros((0, self.size))
+        noise = self.rng.standard_normal((n, self.size)) * self.std
+        t = (self.k + np.arange(n)) * (self.sample_time or 0.0)
+        for i in self.faulty:
+            c = self.channels[i]
+            if c.outlier_rate > 0 and c.outlier_size > 0:
+                hits, signs = self.spikes[i]
+                hit = hits.random(n) < c.outlier_rate * self.sample_time
+                sign = np.where(signs.random(n) < 0.5, -1.0, 1.0)
+                noise[hit, i] += sign[hit] * c.outlier_size
+            for start, length in c.dropout:
+                noise[(t >= start - 1e-12) & (t < start + length - 1e-12), i] = np.nan
+        self.k += n
+        return noise
 
 
 @dataclass(frozen=True)
@@ -355,25 +403,16 @@ class SensorSet:
         """Seeded noise of every sample, (n_samples, size); (0, size) without noise or
         faults.  The injected dropouts (NaN) and outliers are added here, sample k at
         t = k ``sample_time``."""
-        std = self.noise_std
+        return self.noise_stream(sample_time).next(n_samples)
+
+    def noise_stream(self, sample_time: float | None = None) -> NoiseStream:
+        """The same noise, drawn chunk by chunk (a long run's memory is then its chunk's,
+        not its duration's): ``next(n)`` the next n samples' rows, the same as one
+        :meth:`noise_array` of the whole run."""
         faulty = [i for i, c in enumerate(self.channels) if c.faulty]
-        if not np.any(std > 0) and not faulty:
-            return np.zeros((0, self.size))
-        noise = (np.random.default_rng(self.seed).standard_normal((n_samples, self.size))
-                 * std)
         if faulty and sample_time is None:
             raise ConfigError("sensors: injected faults need the sample time")
-        t = np.arange(n_samples) * (sample_time or 0.0)
-        for i in faulty:
-            c = self.channels[i]
-            if c.outlier_rate > 0 and c.outlier_size > 0:
-                rng = np.random.default_rng([self.seed, 1, i])
-                hit = rng.random(n_samples) < c.outlier_rate * sample_time
-                sign = np.where(rng.random(n_samples) < 0.5, -1.0, 1.0)
-                noise[hit, i] += sign[hit] * c.outlier_size
-            for start, length in c.dropout:
-                noise[(t >= start - 1e-12) & (t < start + length - 1e-12), i] = np.nan
-        return noise
+        return NoiseStream(self, faulty, sample_time)
 
     def linearize(self, model, x0=None, tau_M: float = 0.0):
         """(C, D): y = C x + D tau_M to first order about (x0, tau_M), by complex step

@@ -51,15 +51,16 @@ def _finite_and_bounded(x, bounds, N):
 
 
 @njit(cache=True, inline="always")
-def _measure_rig(x, dx, k, noise, codes, chan, lin, ta, z):
+def _measure_rig(x, dx, k, kg, noise, codes, chan, lin, ta, z):
     """z = the rig's channels: linear rows (encoders, gauges) or the accelerometer (from
     dx/dt at the sample instant, under the torque held over the sample before), plus
     noise[k] (which carries the injected dropouts and outliers), clipped at the injected
     saturation ``chan[1]`` and quantised at ``chan[0]``; from sample ``chan[2]`` (>= 0) a
-    stuck channel keeps its last value (:meth:`flexarm.arm.SensorSet.kernel`)."""
+    stuck channel keeps its last value (:meth:`flexarm.arm.SensorSet.kernel`).  ``k``
+    indexes this chunk's noise, ``kg`` is the run's sample index."""
     ns = x.shape[0]
     for i in range(codes.shape[0]):
-        if chan[2, i] >= 0.0 and k >= chan[2, i]:
+        if chan[2, i] >= 0.0 and kg >= chan[2, i]:
             continue
         if codes[i] == CH_ACCELEROMETER:
             v = tip_normal_acceleration(x, dx, ta)
@@ -83,9 +84,16 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
                 pS, em, et, er, ex, ez, wk, nm, dp, entry, method, etd, cp, cs, kf, aq, ctab,
                 grid, rules, centres, half_width, rp, rtab, noise, quant, codes, chan, lin,
                 ta, Ac, Bc, Bw, Cc, Dc, xc, tff, zref, xref, taumax, gate, gpar, Pz, gs, st,
-                delay, bounds, out_t,
-                out_x, out_tau, out_ref, out_z, x_last):
-    """Run ``n_samples`` controller periods; record every ``rec_sub`` substeps.
+                delay, bounds, out_t, out_x, out_tau, out_ref, out_z, x_last, k0, last,
+                carry, dx_carry, z_every):
+    """Run ``n_samples`` controller periods, samples ``k0`` to ``k0 + n_samples - 1`` of
+    a run that starts at ``t0``; record every ``rec_sub`` substeps.
+
+    A run goes in chunks (:func:`flexarm.sim.loop.simulate`): ``carry`` (the torque
+    held, the one pending with a delay, the last measurement) and ``dx_carry`` (dx/dt at
+    the chunk's end, for the accelerometer's next reading) pass the loop's state on, so
+    that a run in chunks is the run in one, bit for bit; the outputs, ``noise`` and
+    ``out_z`` are this chunk's rows, and only the ``last`` chunk records the final state.
 
     The plant is integrated between samples by RK4 (``method`` 0) or ETDRK4 (1; ``etd``,
     (7, ns, ns), is the scratch its stepper fills with the matrices of the linear part
@@ -93,9 +101,9 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
 
     Per sample: measure (the ideal full state when ``codes`` is empty, else the rig's
     channels), control (:func:`flexarm.control.kernel.block_step`), hold the torque (one
-    sample late with ``delay``), integrate.  ``out_z`` (rows: samples) records the
-    measurements when it has rows.  Returns (status, number of records, index of the
-    offending sample).
+    sample late with ``delay``), integrate.  ``out_z`` records the measurement of every
+    ``z_every``-th sample (a chunk starts on one) when it has rows.  Returns (status,
+    number of records, index of the offending sample in the chunk).
     """
     ns = x0.shape[0]
     x = x0.copy()
@@ -106,6 +114,8 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
     nz = codes.shape[0] if rig else ns
     y = np.empty(ns)
     z = np.zeros(nz)
+    for i in range(nz):
+        z[i] = carry[2 + i]      # a stuck channel repeats the last chunk's reading
     bwork = np.empty(nz + Cc.shape[0] + xc.shape[0] + ns)
     work = np.empty((WORK_ROWS, ns))
     nw = np.empty((4, ns // 2))
@@ -116,30 +126,35 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
     sub_count = 0
     rigid = sp[SP_RIGID] != 0.0
     kind = sp[SP_KIND]
-    tau = 0.0        # the torque on the plant over the sample before
-    pending = 0.0    # with a delay: computed last sample, applied this one
+    tau = carry[0]       # the torque on the plant over the sample before
+    pending = carry[1]   # with a delay: computed last sample, applied this one
     # With an accelerometer the stepper also returns dx/dt at the end of each sample, in
-    # work[0], for the next measurement; k = -1 computes it for the first one (zero steps,
-    # no torque yet), through the same call site (see below).
-    k = -1 if need_dx else 0
+    # work[0], for the next measurement; k = -1 computes it for the run's first one (zero
+    # steps, no torque yet), through the same call site (see below); a later chunk
+    # starts from the last one's.
+    k = -1 if (need_dx and k0 == 0) else 0
+    if need_dx and k0 > 0:
+        for i in range(ns):
+            work[0, i] = dx_carry[i]
     while k < n_samples:
-        t = t0 + k * Ts if k >= 0 else t0
+        t = t0 + (k0 + k) * Ts if k >= 0 else t0
         n_this = 0
         if k >= 0:
             n_this = n_sub
             reference_value(t, rp, rtab, ref)
             if rig:
-                _measure_rig(x, work[0], k, noise, codes, chan, lin, ta, z)
+                _measure_rig(x, work[0], k, k0 + k, noise, codes, chan, lin, ta, z)
                 for i in range(ns):
                     y[i] = np.nan   # a law must not read the state behind the rig's sensors
             else:
                 _measure(x, y, k, noise, quant)
                 for i in range(ns):
                     z[i] = y[i]
-            if out_z.shape[0] > k:
+            if k % z_every == 0 and out_z.shape[0] > k // z_every:
                 for i in range(nz):
-                    out_z[k, i] = z[i]
-            tau_c = block_step(t, k, z, y, ref[0], ref[1], ref[2], cp, cs, kf, aq, ctab, grid,
+                    out_z[k // z_every, i] = z[i]
+            tau_c = block_step(t, k0 + k, z, y, ref[0], ref[1], ref[2], cp, cs, kf, aq, ctab,
+                               grid,
                                rules, centres, half_width, Ac, Bc, Bw, Cc, Dc, xc, tff, zref,
                                xref, taumax, gate, gpar, Pz, gs, st, bwork)
             if delay:
@@ -199,9 +214,16 @@ def closed_loop(x0, t0, Ts, n_samples, n_sub, rec_sub, sp, h, w2, mc, C, pm, pph
                 x_last[i] = x[i]
             return STATUS_DIVERGED, nrec, k
         k += 1
+    carry[0] = tau
+    carry[1] = pending
+    for i in range(nz):
+        carry[2 + i] = z[i]
+    if need_dx:
+        for i in range(ns):
+            dx_carry[i] = work[0, i]
     # final state
-    if sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
-        tr = t0 + n_samples * Ts
+    if last and sub_count % rec_sub == 0 and nrec < out_t.shape[0]:
+        tr = t0 + (k0 + n_samples) * Ts
         out_t[nrec] = tr
         for i in range(ns):
             out_x[nrec, i] = x[i]

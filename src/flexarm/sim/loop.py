@@ -10,6 +10,9 @@ object in a Python loop with the same compiled integrator.
 from __future__ import annotations
 
 import math
+import os
+import sys
+import time
 
 import numpy as np
 
@@ -41,6 +44,56 @@ def _check_duration(duration, sample_time):
 
 #: the most integrator substeps per controller sample a run may need (docs/model.md)
 MAX_SUBSTEPS = 2000
+#: simulated seconds per call of the compiled loop: the noise is drawn and progress
+#: shown per chunk; a call costs some 0.1 ms of dispatch, a chunk 0.1-1 s of compute
+CHUNK_SECONDS = 1.0
+#: wall seconds after which a run on a terminal shows a progress bar
+PROGRESS_AFTER = 5.0
+#: the share of the machine's free memory a run's record may take
+MEMORY_SHARE = 0.8
+
+
+class _NoBar:
+    def update(self, n):
+        pass
+
+    def close(self):
+        pass
+
+
+class _Progress:
+    """tqdm on stderr once the run has taken PROGRESS_AFTER wall seconds and is not
+    nearly done; nothing when stderr is not a terminal."""
+
+    def __init__(self, total):
+        self.total = total
+        self.done = 0.0
+        self.tic = time.perf_counter()
+        self.bar = None
+
+    def update(self, n):
+        self.done += n
+        if self.bar is None:
+            elapsed = time.perf_counter() - self.tic
+            if elapsed >= PROGRESS_AFTER and self.done < 0.9 * self.total:
+                from tqdm import tqdm
+                self.bar = tqdm(total=round(self.total, 6), initial=round(self.done, 6),
+                                unit="s", desc="simulating", file=sys.stderr, leave=False,
+                                bar_format="{desc}: {percentage:3.0f}% |{bar}| "
+                                "{n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
+        else:
+            self.bar.update(n)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _progress(total, progress):
+    """The run's progress display: ``progress`` None = on a terminal only."""
+    if progress is None:
+        progress = sys.stderr.isatty()
+    return _Progress(total) if progress else _NoBar()
 
 
 def simulate(plant: _Plant, controller: Controller, duration: float,
@@ -48,7 +101,7 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
              integrator: RK4 | ETD4 | None = None,
              recorder: Recorder | None = None, sensor: Sensor | SensorSet | None = None,
              raise_on_divergence: bool = False,
-             force_python: bool = False) -> SimulationResult:
+             force_python: bool = False, progress: bool | None = False) -> SimulationResult:
     """Simulate the sampled-data closed loop for ``duration`` seconds.
 
     Parameters
@@ -78,6 +131,10 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         physically meaningful range of :func:`divergence_bounds`.
     force_python : bool
         Run built-in controllers in the Python loop (for testing the compiled one).
+    progress : bool or None
+        A progress bar on stderr for a run that takes more than a few seconds: False
+        (default) never, True always, None when stderr is a terminal (``flexarm
+        simulate``).
     """
     disturbance = Disturbance() if disturbance is None else disturbance
     integrator = default_integrator(plant) if integrator is None else integrator
@@ -110,12 +167,17 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     out_x = np.empty((n_rec, ns))
     out_tau = np.empty(n_rec)
     out_ref = np.empty((n_rec, 3))
-    out_z = np.empty((n_samples, nz))
+    # the measurements per sample, or per recorded sample when the record is sparser:
+    # the record rate asked for bounds the memory, not the duration
+    z_every = samples_per_record(n_sub, rec_sub)
+    out_z = np.empty((-(-n_samples // z_every), nz))
+    _check_memory(n_rec, ns, out_z.shape[0], nz, duration, recorder.rate)
     arrays = plant.arrays()
     etd = integrator.matrices(plant, Ts / n_sub)
     dp = disturbance.kernel()
     entry = disturbance.entry_code
-    noise = sensor.noise_array(n_samples, ns, sample_time=Ts)
+    noise_stream = (sensor.noise_stream(Ts, ns) if sensor.ideal else
+                    sensor.noise_stream(Ts))
     quant = sensor.quant_array() if sensor.ideal else np.zeros(2)
     channels = sensor.kernel(model, Ts)
     x_last = np.empty(ns)
@@ -141,16 +203,38 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         controller.check_horizon(n_samples)
     if isinstance(controller, _Compiled) and not force_python:
         cp, cs, kf, aq, ctab, grid = controller.kernel()
-        status, nrec, k_bad = closed_loop(
-            x, 0.0, Ts, n_samples, n_sub, rec_sub, *arrays, dp, entry, integrator.method, etd,
-            cp, cs, kf, aq, ctab, grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, rp, rtab,
-            noise, quant, *channels, *controller.blocks(), sensor.delay, bounds, out_t, out_x,
-            out_tau, out_ref, out_z, x_last)
+        blocks = controller.blocks()
+        # in chunks of about CHUNK_SECONDS of simulated time, a whole number of records
+        # each: the noise is drawn per chunk, and progress can be shown between them
+        every = z_every
+        chunk = max(every, every * round(CHUNK_SECONDS / Ts / every))
+        carry, dx_carry = np.zeros(2 + nz), np.zeros(ns)
+        k0, nrec, status, k_bad = 0, 0, STATUS_OK, n_samples
+        bar = _progress(n_samples * Ts, progress)
+        while k0 < n_samples:
+            n = min(chunk, n_samples - k0)
+            last = k0 + n == n_samples
+            status, nr, kb = closed_loop(
+                x, 0.0, Ts, n, n_sub, rec_sub, *arrays, dp, entry, integrator.method, etd,
+                cp, cs, kf, aq, ctab, grid, ck.RULES, ck.OUT_CENTRES, ck.OUT_HALF_WIDTH, rp,
+                rtab, noise_stream.next(n), quant, *channels, *blocks, sensor.delay, bounds,
+                out_t[nrec:], out_x[nrec:], out_tau[nrec:], out_ref[nrec:],
+                out_z[k0 // every:], x_last, k0, last, carry, dx_carry, every)
+            nrec += nr
+            if status != STATUS_OK:
+                k_bad = k0 + kb
+                break
+            x = x_last.copy()
+            k0 += n
+            bar.update(n * Ts)
+        bar.close()
     else:
+        noise = noise_stream.next(n_samples)
         status, nrec, k_bad = _python_loop(
             controller, plant, sensor, x, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry,
             rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z, x_last,
             integrator.method, etd)
+    info = {"x_final": x_last}
     if status == STATUS_OK:
         message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
                    f"{n_sub} {integrator.name} substeps each")
@@ -169,7 +253,8 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         if raise_on_divergence:
             raise SimulationDiverged(message, tb, last)
     n_meas = min(n_samples, k_bad + 1) if status != STATUS_OK else n_samples
-    info = {"x_final": x_last}
+    n_meas = -(-n_meas // z_every)
+    info["z_every"] = z_every
     ctrl_status = getattr(controller, "status", None)
     if isinstance(ctrl_status, dict):
         info["controller_status"] = ctrl_status
@@ -177,10 +262,42 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
             message += (f"; controller {ctrl_status['state']} at t = "
                         f"{ctrl_status['time']:.4g} s ({ctrl_status['reason']}; "
                         f"{ctrl_status['rejected_samples']} samples rejected)")
-    return SimulationResult(out_t[:nrec].copy(), out_x[:nrec].copy(), out_tau[:nrec].copy(),
-                            out_ref[:nrec].copy(), int(status), message, model, plant.name, Ts,
-                            n_sub, disturbance, has_ref, info,
-                            z=out_z[:n_meas].copy(), z_labels=list(sensor.labels(model)))
+    # views, not copies: a long run's record is most of its memory
+    return SimulationResult(out_t[:nrec], out_x[:nrec], out_tau[:nrec], out_ref[:nrec],
+                            int(status), message, model, plant.name, Ts, n_sub, disturbance,
+                            has_ref, info, z=out_z[:n_meas],
+                            z_labels=list(sensor.labels(model)))
+
+
+def samples_per_record(n_sub: int, rec_sub: int) -> int:
+    """Samples between records (1 when there is one record or more per sample)."""
+    return max(rec_sub // n_sub, 1) if rec_sub >= n_sub else 1
+
+
+def record_bytes(n_rec: int, ns: int, n_samples: int, nz: int) -> int:
+    """Bytes a run's record takes: t, the state, the torque and the reference per record,
+    the measurement per sample (float64)."""
+    return 8 * (n_rec * (ns + 5) + n_samples * nz)
+
+
+def _available_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _check_memory(n_rec, ns, n_samples, nz, duration, rate):
+    """Refuse, before the run, a record that would not fit in memory (MEMORY_SHARE of
+    what the machine has free), naming the settings that size it."""
+    need = record_bytes(n_rec, ns, n_samples, nz)
+    free = _available_bytes()
+    if free is not None and need > MEMORY_SHARE * free:
+        raise ConfigError(
+            f"simulation.duration = {duration:g} s at simulation.record_rate = {rate:g} Hz "
+            f"needs {need / 1e9:.3g} GB of record (and {n_samples * nz * 8 / 1e9:.3g} GB of "
+            f"it the measurements, one row per sample), more than {MEMORY_SHARE:.0%} of the "
+            f"{free / 1e9:.3g} GB free: lower the record rate or the duration")
 
 
 def _measurement(controller, sensor, model):
@@ -230,6 +347,8 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
     buf = np.empty(3)
     held = 0.0
     pending = 0.0
+    z_every = samples_per_record(n_sub, rec_sub)
+    z_prev = 0.0
     for k in range(n_samples):
         t = k * Ts
         if sensor.ideal:
@@ -243,8 +362,10 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
             z_new = _rig_measurement(channels, sensor.needs_acceleration, arrays, t, x, held,
                                      dp, entry, noise[k] if noise.shape[0] else None)
             stuck = (channels[1][2] >= 0) & (k >= channels[1][2])
-            z = np.where(stuck, out_z[k - 1] if k else 0.0, z_new)
-        out_z[k] = z
+            z = np.where(stuck, z_prev, z_new)
+            z_prev = z
+        if k % z_every == 0:
+            out_z[k // z_every] = z
         tau_c = float(controller.step(t, z))
         if sensor.delay:
             tau, pending = pending, tau_c

@@ -32,7 +32,9 @@ class SimulationResult:
     message : str
     z : ndarray (samples, channels)
         What the controller measured at each sample (``z_labels`` names the channels:
-        the state names for the ideal measurement, the sensors' outputs for the rig's).
+        the state names for the ideal measurement, the sensors' outputs for the rig's);
+        with a record rate below the sample rate, at each recorded sample only (every
+        ``info["z_every"]``-th: the record rate bounds a long run's memory).
     """
 
     t: np.ndarray
