@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: demo test test-long bench lint install clean readme-img
+.PHONY: demo test test-long test-portable bench lint install clean readme-img
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,13 @@ test: $(STAMP)
 # designs on two cores) and the tests marked long (oracle comparisons, long holds)
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m 'matrix or long' tests
+
+# the tests of iterative designs (the closed-loop plan, the rig section of reproduce) on
+# numba's generic CPU target, in a cache of their own: machine code without this CPU's
+# instructions (FMA, AVX) rounds differently, as another machine's would (issue 24)
+test-portable: $(STAMP)
+	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/.cache/numba-generic \
+		$(BIN)/python -m pytest -q tests/test_closed_loop_plan.py tests/test_reproduce_rig.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

@@ -250,3 +250,16 @@ def test_injected_faults_leave_the_noise_alone_and_are_seeded():
         raw.setdefault("sensors", {})["accelerometer"] = bad
         with pytest.raises(ConfigError, match=f"sensors.accelerometer.{match}"):
             resolve(raw, SCEN)
+
+
+def test_a_long_sine_is_tabulated_for_two_periods_after_the_join():
+    """A sine task of 100 s keeps two periods after its 1 s join (3 s of rows, not 100 s)
+    and repeats the last: memory by the task, not the duration; the torque of step() at
+    99.5 s is the one at 2.5 s (the same phase of the sine, 97 periods on)."""
+    model = fa.ArmModel(fa.TABLE_I, 2)
+    from flexarm.control.rig import RigTask, design_rig
+
+    ctrl, _ = design_rig(model, SensorSet.rig(), RigTask.sine(duration=100.0),
+                         feedback="lqg")
+    assert ctrl.past_end == "wrap" and ctrl.table_samples <= 3002
+    assert ck.table_row(99500, ctrl._tff.shape[0], 1000) == 2500

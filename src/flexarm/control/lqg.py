@@ -43,6 +43,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import DesignError
+from . import kernel as ck
 from .estimation import KalmanFilter
 from .lti import LinearController
 
@@ -356,8 +357,8 @@ class RigController(LinearController):
             raise ValueError(f"controller {self.name!r} has no state estimator: its block "
                              "state is not an estimate")
         nx = self.model.layout.size
-        xr = self.x_reference[min(k, self.x_reference.shape[0] - 1)]
-        return xr + self._xc[:nx]
+        row = ck.table_row(k, self.x_reference.shape[0], int(self._gpar[ck.GP_PERIOD]))
+        return self.x_reference[row] + self._xc[:nx]
 
     def settings(self) -> dict:
         d = super().settings()

@@ -329,11 +329,28 @@ def _hold_response(model, tau, x0, Ts):
     return X, dX
 
 
+#: s: a sine task longer than this tabulates its feedforward for two periods after the
+#: join and repeats the last (60 s at 1 kHz: 60,000 rows of 13 values, 6 MB)
+SINE_TABLE_SECONDS = 60.0
+
+
 def _tables(model, path, task: RigTask, rules: RigRules, margin):
     """The inverse-dynamics table and the tabulated reference of a hub path."""
     Ts = rules.sample_time
     if task.kind == "sine":
         length = task.duration + Ts
+        period = 1.0 / task.frequency
+        P = period / Ts
+        if abs(P - round(P)) <= 1e-9 * P and task.duration > SINE_TABLE_SECONDS:
+            # a long sine of a whole number of samples per period: the tables end two
+            # periods after the join and repeat their last period past it
+            # (lti.LinearController.past_end), so that their memory is the task's, not the
+            # run's duration.  Not for a short one: the window repeated carries the
+            # plan's residual beam motion (<= 1 um at the tip), which does not repeat, and
+            # each wrap kicks the loop by its change over a period (measured: the sine's
+            # hub error at 0.15 kg 0.00209 -> 0.00215 deg)
+            t_join = rules.t_join if rules.t_join is not None else period
+            length = min(task.duration, t_join + 2.0 * period) + Ts
         t_ref = Ts * np.arange(round(length / Ts) + 1)
         ref = PlannedReference.from_path(path, t_ref, "start from rest onto the sine",
                                          sine=task.sine_reference)
