@@ -98,6 +98,12 @@ def test_sine_on_the_full_plant(servo):
     12's targets; measured 0.0034 / 0.0016, the LQG leaves 0.23 / 0.34), peak torque
     <= 0.5 N m."""
     ctrl, _ = servo
+    _holds_the_sine_targets(ctrl, peak_torque=0.5)
+
+
+def _holds_the_sine_targets(ctrl, peak_torque=None):
+    """Issue 12's sine targets over [1, 5] s, E(t) on: 0.002 deg nominal, 0.005 deg at
+    the payload range's ends."""
     E = fa.Disturbance(20.0, 1.0, entry="acceleration")
     for mass, bound in ((0.2, 0.002), (0.15, 0.005), (0.25, 0.005)):
         pl = fa.FlexiblePlant(fa.ArmModel(P.replace(tip_mass=mass), 2))
@@ -105,7 +111,8 @@ def test_sine_on_the_full_plant(servo):
         assert res.success
         w = res.t >= 1.0
         assert np.degrees(np.abs(res.error[w])).max() <= bound, mass
-        assert np.abs(res.tau).max() <= 0.5
+        if peak_torque is not None:
+            assert np.abs(res.tau).max() <= peak_torque
 
 
 def test_the_servo_with_a_computation_delay():
@@ -118,13 +125,7 @@ def test_the_servo_with_a_computation_delay():
     ctrl, info = design_rig(MODEL, dataclasses.replace(RIG, delay=1), TASK,
                             feedback="servo")
     assert info["delay"] == 1
-    E = fa.Disturbance(20.0, 1.0, entry="acceleration")
-    for mass, bound in ((0.2, 0.002), (0.15, 0.005), (0.25, 0.005)):
-        pl = fa.FlexiblePlant(fa.ArmModel(P.replace(tip_mass=mass), 2))
-        res = fa.simulate(pl, ctrl, 5.0, E)
-        assert res.success
-        w = res.t >= 1.0
-        assert np.degrees(np.abs(res.error[w])).max() <= bound, mass
+    _holds_the_sine_targets(ctrl)
 
 
 def test_errors_name_the_setting():
