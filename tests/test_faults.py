@@ -263,3 +263,17 @@ def test_a_long_sine_is_tabulated_for_two_periods_after_the_join():
                          feedback="lqg")
     assert ctrl.past_end == "wrap" and ctrl.table_samples <= 3002
     assert ck.table_row(99500, ctrl._tff.shape[0], 1000) == 2500
+
+
+def test_a_reading_at_its_full_scale_is_rejected():
+    """The rig's accelerometer reads +-500 m/s^2 at most (its full scale) and the strain
+    gauge 1 % strain: a reading at the rail is not a measurement, and is named so."""
+    model = fa.ArmModel(fa.TABLE_I, 2)
+    sensors = SensorSet.rig()
+    ctrl = LinearController(model, 0.5 * np.eye(2), np.ones((2, 4)), np.ones((1, 2)),
+                            np.zeros((1, 4)), 1e-3, sensors)
+    ctrl.reset()
+    ctrl.step(0.0, np.array([0.0, 0.0, 1e-6, 0.1]))
+    ctrl.step(1e-3, np.array([0.0, 0.0, 1e-6, 500.0]))
+    assert ctrl.status["reason"] == "accelerometer: beyond full scale"
+    assert sensors.channels[2].full_scale == 0.01

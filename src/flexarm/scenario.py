@@ -202,8 +202,10 @@ _FAULT_KEYS = {"full_scale": (_NUM, math.inf, 1e-12, 1e12),
                "saturation": (_NUM, math.inf, 1e-12, 1e12),
                "outlier_rate": (_NUM, 0.0, 0.0, 1e4),
                "outlier_size": (_NUM, 0.0, 0.0, 1e12)}
-for _keys in CHANNEL_KEYS.values():
+for _kind, _keys in CHANNEL_KEYS.items():
     _keys.update(_FAULT_KEYS)
+    if "full_scale" in RIG_DEFAULTS[_kind]:
+        _keys["full_scale"] = (_NUM, RIG_DEFAULTS[_kind]["full_scale"], 1e-12, 1e12)
 TOP_KEYS = ("arm", "model", "controller", "reference", "disturbance", "simulation", "metrics",
             "sensors", "title", "description")
 

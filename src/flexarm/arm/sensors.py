@@ -18,7 +18,8 @@ Two measurement models share one interface (``size``, ``labels``, ``exact``,
   Defaults (:meth:`SensorSet.rig`): encoders of 2^17 (motor) and 2^20 (joint) counts per
   revolution, quantised (the reading is the count times the step, an error uniform over
   one step, variance step^2/12); a root strain gauge with 1 microstrain rms Gaussian
-  noise; a tip accelerometer with 0.01 m/s^2 rms.  Noise is added before quantisation,
+  noise and a full scale of 1 % strain; a tip accelerometer with 0.01 m/s^2 rms and a
+  full scale of 500 m/s^2 (a reading clips there).  Noise is added before quantisation,
   as in an encoder or ADC chain, and drawn from ``numpy.random.default_rng(seed)``.
   The accelerometer reads the acceleration at the sample instant under the torque held
   over the sample before (:func:`flexarm.arm.outputs.tip_acceleration`).  ``delay = 1``
@@ -59,8 +60,10 @@ _CODES = {"motor_encoder": CH_MOTOR_ENCODER, "joint_encoder": CH_JOINT_ENCODER,
 RIG_DEFAULTS = {
     "motor_encoder": {"counts_per_rev": 2**17, "noise_std": 0.0},
     "joint_encoder": {"counts_per_rev": 2**20, "noise_std": 0.0},
-    "strain_gauge": {"noise_std": 1e-6, "position": 0.0},
-    "accelerometer": {"noise_std": 0.01},
+    # full scales: 1 % strain, twice what aluminium takes before it yields (a reading
+    # beyond is not the beam's); +-50 g, a common range of a tip accelerometer
+    "strain_gauge": {"noise_std": 1e-6, "position": 0.0, "full_scale": 0.01},
+    "accelerometer": {"noise_std": 0.01, "full_scale": 500.0},
 }
 
 
