@@ -87,23 +87,27 @@ def test_a_stuck_joint_encoder_is_detected_and_the_servo_holds_on_the_motor_enco
 
 def test_losing_both_encoders_stops_with_a_ramp_to_zero():
     """Both encoders NaN for 0.2 s from 2.5 s in the hold: the safe stop after 50 ms
-    without a valid encoder sample, the torque ramped linearly to zero over 0.1 s, then
+    without a valid encoder sample, the torque ramped linearly from the last one
+    commanded to zero over one period of the model's first flexible mode (0.21 s), then
     zero; the status says stopped, why and when.  (The arm then drifts under E(t): with
     the motor off nothing holds it, which is what a stop means.)"""
+    from flexarm.control.faults import ramp_time
+
     sc, res, m = _run("rig_rest_to_rest", {"joint_encoder": {"dropout": [[2.5, 0.2]]},
                                            "motor_encoder": {"dropout": [[2.5, 0.2]]}})
     st = m["controller_status"]
     assert st["state"] == "stopped" and "no valid encoder sample" in st["reason"]
     assert st["time"] == pytest.approx(2.549, abs=1.5e-3)
     assert np.all(np.isfinite(res.tau))
+    T_r = ramp_time(sc.controller.model)
+    assert T_r == pytest.approx(2 * np.pi / sc.controller.model.chain_frequencies()[0])
     t, tau = res.t, res.tau
     k0 = int(np.argmin(np.abs(t - st["time"])))
-    ramp = tau[(t >= st["time"] - 1e-9) & (t < st["time"] + 0.1 - 1e-9)]
-    # linear: equal steps from the last torque commanded to zero
-    steps = np.diff(ramp)
+    ramp = tau[(t >= st["time"] - 1e-9) & (t < st["time"] + T_r - 1e-9)]
+    assert ramp[0] == tau[k0 - 1] != 0.0          # from the last torque commanded
+    steps = np.diff(ramp)                         # linear: equal steps to zero
     assert np.allclose(steps, steps[0], rtol=1e-6, atol=1e-15)
-    assert np.all(tau[t >= st["time"] + 0.1 + 1e-9] == 0.0)
-    assert abs(tau[k0 - 3]) >= abs(ramp[-1])
+    assert np.all(tau[t >= st["time"] + T_r + 1e-3] == 0.0)
 
 
 def test_step_from_python_with_a_nan_sample_matches_the_fault_free_run():

@@ -45,9 +45,10 @@ channel are rejected.
 
 **Safe stop.** Without a valid encoder sample (motor or joint) for :data:`STOP_TIME`,
 or on a non-finite torque, the controller stops: its torque ramps linearly from the
-last one it commanded to zero over :data:`RAMP_TIME` and stays zero, and its state is
-frozen, until ``reset()``.  One encoder is enough to go on: the other is predicted
-("degraded").  A set without encoders (the ideal full state) never stops on this rule.
+last one it commanded to zero over one period of its model's first flexible mode
+(:func:`ramp_time`) and stays zero, and its state is frozen, until ``reset()``.  One
+encoder is enough to go on: the other is predicted ("degraded").  A set without
+encoders (the ideal full state, on which the gate does not run) never stops.
 
 **Status.** ``"ok"``; ``"degraded"`` once any sample has been rejected since the reset
 (with the first reason and its time); ``"stopped"`` (the reason and time of the stop).
@@ -65,14 +66,17 @@ import numpy as np
 from . import kernel as ck
 
 __all__ = ["STOP_TIME", "RAMP_TIME", "STUCK_TIME", "REACQUIRE_TIME",
-           "gate_arrays", "jump_bounds", "status_of", "STATES"]
+           "gate_arrays", "jump_bounds", "ramp_time", "status_of", "STATES"]
 
 #: s without a valid encoder sample before the safe stop (50 samples at 1 kHz): long
-#: enough to ride out a dropped packet or a burst of them, short against the hub loop's
-#: own time constant (omega_1 / 2 = 26 rad/s for Table I: 38 ms)
+#: enough to ride out a dropped packet or a burst of them, short against the slowest
+#: loop the encoders close (the LQG's integral at omega_1 / 2, 0.1 s for Table I)
 STOP_TIME = 0.05
-#: s of the stop's torque ramp to zero: a step to zero would ring the beam as hard as a
-#: step of the same size, a ramp over ~ one period of the first beam mode much less
+#: s of the stop's torque ramp to zero where the controller has no model to take it
+#: from; a design's is one period of its model's first flexible (free-chain) mode,
+#: 2 pi / omega_1 (0.21 s for Table I): a ramp of that length leaves that mode no
+#: vibration (its spectrum, sinc(omega T / 2), is zero there), where a step to zero
+#: would ring it as hard as a step of the same size
 RAMP_TIME = 0.1
 #: s a reading may repeat bit for bit, while its reference moves, before it is stuck:
 #: one sample.  The motion test makes that safe: a live joint encoder repeats a count
@@ -112,8 +116,15 @@ def jump_bounds(sensors, z_ref, model, torque_limit, sample_time: float):
     return J, order
 
 
+def ramp_time(model) -> float:
+    """The safe stop's torque ramp for ``model``: one period of its first flexible
+    free-chain mode (:data:`RAMP_TIME`'s comment)."""
+    w = model.chain_frequencies()
+    return 2.0 * math.pi / float(w[0]) if w.size and w[0] > 0 else RAMP_TIME
+
+
 def gate_arrays(sensors, nz: int, m: int, sample_time: float, jump=None, Pz=None,
-                period: int = 0):
+                period: int = 0, ramp: float = RAMP_TIME):
     """(gate, gpar, Pz, gs, st) of :func:`flexarm.control.kernel.block_step` for a block
     of ``m`` states reading ``nz`` channels of ``sensors`` (a SensorSet, or the ideal
     full state: no encoders, no range).  ``jump``: (bounds, orders) of
@@ -121,7 +132,7 @@ def gate_arrays(sensors, nz: int, m: int, sample_time: float, jump=None, Pz=None
     prediction of each channel's deviation from the block state and the deviations
     accepted in the same sample (a row of zeros, or None for all: the last accepted
     deviation); ``period``: rows the tables repeat past their end (0: they hold their
-    last row)."""
+    last row); ``ramp``: the safe stop's torque ramp, s."""
     gate = np.empty((nz, ck.GC_SIZE))
     gate[:, ck.GC_RANGE] = math.inf
     gate[:, ck.GC_JUMP] = math.inf
@@ -145,8 +156,9 @@ def gate_arrays(sensors, nz: int, m: int, sample_time: float, jump=None, Pz=None
     gpar = np.zeros(ck.GP_SIZE)
     gpar[ck.GP_PERIOD] = float(period)
     gpar[ck.GP_STOP_N] = round(STOP_TIME / sample_time) if rig else 0.0
-    gpar[ck.GP_RAMP_N] = round(RAMP_TIME / sample_time)
+    gpar[ck.GP_RAMP_N] = round(ramp / sample_time)
     gpar[ck.GP_REACQ_N] = round(REACQUIRE_TIME / sample_time)
+    gpar[ck.GP_ON] = 1.0 if rig else 0.0
     if Pz is None:
         Pz = np.zeros((nz, m + nz))
     else:
@@ -155,7 +167,7 @@ def gate_arrays(sensors, nz: int, m: int, sample_time: float, jump=None, Pz=None
     return gate, gpar, Pz, np.zeros((nz, ck.GS_SIZE)), np.zeros(ck.ST_SIZE)
 
 
-def status_of(st, labels, sample_time: float) -> dict:
+def status_of(st, labels) -> dict:
     """The status dict of a controller's status array ``st`` (module docstring)."""
     state = int(st[ck.ST_STATE])
     reason_code = int(st[ck.ST_REASON])

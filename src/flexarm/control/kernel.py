@@ -315,9 +315,10 @@ GC_RANGE, GC_JUMP, GC_STUCK_N, GC_STUCK_MOTION, GC_ENCODER, GC_PRED, GC_ORDER = 
 GC_SIZE = 7
 # global settings, gpar[GP_*]: the table past its end (0 hold, P > 0 wrap the last P rows),
 # samples without a valid encoder before the stop, samples of the stop's torque ramp,
-# samples of jump rejections after which a channel is believed again
-GP_PERIOD, GP_STOP_N, GP_RAMP_N, GP_REACQ_N = range(4)
-GP_SIZE = 4
+# samples of jump rejections after which a channel is believed again, whether the gate
+# runs at all (not for the ideal full state, which no rig reads)
+GP_PERIOD, GP_STOP_N, GP_RAMP_N, GP_REACQ_N, GP_ON = range(5)
+GP_SIZE = 5
 # per-channel gate memory, gs[i, GS_*]
 (GS_LAST, GS_SAME, GS_MOTION, GS_REJ, GS_E, GS_ZREF, GS_SEEN, GS_ZACC, GS_ANCHOR,
  GS_ZACC2) = range(10)
@@ -504,7 +505,10 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     kz = table_row(k, zref.shape[0], period) if zref.shape[0] > 0 else -1
     if st[ST_STATE] == STATE_STOPPED:
         return stop_torque(k, gpar, st)
-    if gate_measurement(t, z, zref, kz, gate, gpar, Pz, xc, gs, st, work):
+    if gpar[GP_ON] == 0.0:
+        for i in range(nz):
+            work[i] = z[i] - (zref[kz, i] if kz >= 0 else 0.0)
+    elif gate_measurement(t, z, zref, kz, gate, gpar, Pz, xc, gs, st, work):
         st[ST_NOENC] = 0.0
     else:
         st[ST_NOENC] += 1.0

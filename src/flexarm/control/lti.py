@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError, DesignError
 from . import kernel as ck
-from .faults import gate_arrays, status_of
+from .faults import gate_arrays, ramp_time, status_of
 from .laws import _Compiled
 
 __all__ = ["LinearController", "Feedforward"]
@@ -140,7 +140,8 @@ class LinearController(_Compiled):
         the rows the tables repeat past their end."""
         nz = self.B.shape[1]
         (self._gate, self._gpar, self._Pz, self._gs, self._st) = gate_arrays(
-            self.measurement, nz, self.A.shape[0], self.sample_time, jump, Pz, period)
+            self.measurement, nz, self.A.shape[0], self.sample_time, jump, Pz, period,
+            ramp_time(self.model))
         if past_end is not None:
             self.past_end = past_end
 
@@ -151,7 +152,7 @@ class LinearController(_Compiled):
         ``rejected_samples``."""
         labels = ([c.kind for c in self.measurement.channels] if not self.measurement.ideal
                   else self.measurement.labels(self.model))
-        return status_of(self._st, labels, self.sample_time)
+        return status_of(self._st, labels)
 
     @property
     def table_samples(self) -> int:
