@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .arm import MAX_MODES, NONLINEARITIES, ArmModel, ArmParameters, Sensor, SensorSet
+from .arm.drive import Drive
 from .arm.sensors import RIG_DEFAULTS, SENSOR_KINDS
 from .control import (
     PD,
@@ -206,7 +207,8 @@ for _kind, _keys in CHANNEL_KEYS.items():
     _keys.update(_FAULT_KEYS)
     if "full_scale" in RIG_DEFAULTS[_kind]:
         _keys["full_scale"] = (_NUM, RIG_DEFAULTS[_kind]["full_scale"], 1e-12, 1e12)
-TOP_KEYS = ("arm", "model", "controller", "reference", "disturbance", "simulation", "metrics",
+TOP_KEYS = ("arm", "model", "drive", "controller", "reference", "disturbance", "simulation",
+            "metrics",
             "sensors", "title", "description")
 
 
@@ -321,6 +323,11 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     out["controller"] = _resolve_controller(raw.get("controller"), base_dir, out)
     out["metrics"] = _table(raw, "metrics", METRIC_KEYS)
     out["sensors"] = _resolve_sensors(raw)
+    # the plant's drive (flexarm.arm.drive): the linear spring unless [drive] says more
+    drive_raw = raw.get("drive", {})
+    if not isinstance(drive_raw, dict):
+        raise ConfigError("drive must be a table of drive settings (flexarm.arm.drive)")
+    out["drive"] = asdict(Drive.from_settings(drive_raw))
     sim = out["simulation"]
     if sim["duration"] <= 0:
         raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: "
@@ -677,7 +684,8 @@ def build(settings: dict) -> Scenario:
     else:
         controller = _slow(c["type"], c, cmodel, reference, Ts, limit)
     sim = st["simulation"]
-    plant = RigidPlant(model) if sim["plant"] == "rigid" else FlexiblePlant(model)
+    drive = Drive(**st.get("drive", {}))
+    plant = RigidPlant(model, drive) if sim["plant"] == "rigid" else FlexiblePlant(model, drive)
     d = st["disturbance"]
     disturbance = Disturbance(d["amplitude"], d["frequency"], d["phase"], d["offset"], d["entry"])
     x0 = model.rest_state(sim["theta_J0"])

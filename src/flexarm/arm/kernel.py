@@ -41,7 +41,10 @@ from .. import _jit  # noqa: F401  (sets the cache folder before any @njit)
 
 # indices into the scalar parameter array ``sp``
 SP_JM, SP_K, SP_N, SP_I0, SP_CJ, SP_CM, SP_MS, SP_RIGID, SP_HH, SP_KIND = range(10)
-SP_SIZE = 10
+# the drive's torque-twist law (flexarm.arm.drive.Drive.kernel): on, K1, K2, K3, T1, T2,
+# the lost-motion half width a and the transmission error's amplitude (rad)
+SP_DRIVE = 10
+SP_SIZE = 18
 
 # plant kinds (sp[SP_KIND]; ``Link.kernel_kind`` of flexarm.arm.link): the quadratic
 # models ("stiffened_second_order", "paper", "linear"), "stiffened", "elastica"
@@ -364,6 +367,46 @@ def _cholesky_solve(wk, m, o_f, out, o_out):
 
 
 @njit(cache=True, inline="always")
+def drive_torque(delta, sp):
+    """The spring torque T(delta) of the drive's law (flexarm.arm.drive): the soft zone
+    of lost motion, then the three-segment curve, odd in delta."""
+    o = SP_DRIVE
+    u = abs(delta)
+    a = sp[o + 6]
+    if a > 0.0:
+        u = u * u / (2.0 * a) if u <= a else u - 0.5 * a
+    K1, K2, K3, T1, T2 = sp[o + 1], sp[o + 2], sp[o + 3], sp[o + 4], sp[o + 5]
+    p1 = T1 / K1
+    if u <= p1:
+        T = K1 * u
+    else:
+        p2 = p1 + (T2 - T1) / K2
+        T = T1 + K2 * (u - p1) if u <= p2 else T2 + K3 * (u - p2)
+    return T if delta >= 0.0 else -T
+
+
+@njit(cache=True, inline="always")
+def drive_tangent(delta, sp):
+    """dT/d delta of :func:`drive_torque` at delta: the segment's stiffness, times the
+    soft zone's |delta| / a inside it."""
+    o = SP_DRIVE
+    u = abs(delta)
+    a = sp[o + 6]
+    zone = 1.0
+    if a > 0.0:
+        if u <= a:
+            zone = u / a
+            u = u * u / (2.0 * a)
+        else:
+            u = u - 0.5 * a
+    K1, K2, T1, T2 = sp[o + 1], sp[o + 2], sp[o + 4], sp[o + 5]
+    p1 = T1 / K1
+    if u <= p1:
+        return K1 * zone
+    return (K2 if u <= p1 + (T2 - T1) / K2 else sp[o + 3]) * zone
+
+
+@njit(cache=True, inline="always")
 def _drive(t, x, tau_m, sp, dp, entry, out, nd):
     """Motor and gear: fills out[:nd] (rates) and out[nd] (motor); returns the hub torque."""
     N = sp[SP_N]
@@ -376,12 +419,26 @@ def _drive(t, x, tau_m, sp, dp, entry, out, nd):
     else:  # acceleration-level lumped uncertainty, matched through the motor
         tau_m = tau_m + sp[SP_MS] / N * d
     dthm = x[nd]
-    delta = x[0] / N - x[1]
-    ddelta = dthm / N - x[nd + 1]
-    f_gear = sp[SP_K] * delta + sp[SP_CJ] * ddelta
     for i in range(nd):
         out[i] = x[nd + i]
-    out[nd] = (tau_m - f_gear / N - sp[SP_CM] * dthm) / sp[SP_JM]
+    if sp[SP_DRIVE] == 0.0:
+        delta = x[0] / N - x[1]
+        ddelta = dthm / N - x[nd + 1]
+        f_gear = sp[SP_K] * delta + sp[SP_CJ] * ddelta
+        out[nd] = (tau_m - f_gear / N - sp[SP_CM] * dthm) / sp[SP_JM]
+        return f_gear + tau_j
+    # the drive's law: the twist with the transmission error e(theta_M), and the motor
+    # feeling the gear torque through d delta / d theta_M = 1/N + e'
+    A = sp[SP_DRIVE + 7]
+    g = 1.0 / N
+    e = 0.0
+    if A != 0.0:
+        e = A * np.sin(2.0 * x[0])
+        g += 2.0 * A * np.cos(2.0 * x[0])
+    delta = x[0] / N + e - x[1]
+    ddelta = dthm * g - x[nd + 1]
+    f_gear = drive_torque(delta, sp) + sp[SP_CJ] * ddelta
+    out[nd] = (tau_m - f_gear * g - sp[SP_CM] * dthm) / sp[SP_JM]
     return f_gear + tau_j
 
 
@@ -562,6 +619,13 @@ def etd_freeze(kind, x, hstep, sp, h, w2, C, wk, etd, nd):
     n = nd - 2
     ns = 2 * nd
     h2 = hstep * hstep
+    # the gear's stiffness frozen with the rest: the drive law's tangent at this twist
+    # (its kinks and soft zone then stay out of the explicit remainder but for their
+    # change within one sample), else the linear spring's K
+    Kg = sp[SP_K]
+    if sp[SP_DRIVE] != 0.0:
+        Kg = drive_tangent(x[0] / sp[SP_N] + sp[SP_DRIVE + 7] * np.sin(2.0 * x[0]) - x[1],
+                           sp)
     # sc: 0 T, 1 T^j, 2 scratch, 3..7 G_0..G_4 at h, 8..10 G_0..G_2 at h/2 (T/4)
     sc = np.zeros((11, nd, nd))
     # column c of M_link^-1 times the link rows of K, into T's rows 1.. (T = -S h^2)
@@ -595,12 +659,12 @@ def etd_freeze(kind, x, hstep, sp, h, w2, C, wk, etd, nd):
         # K's link rows: column 0 (motor) -K/N e_hub, 1 (hub) K e_hub, 2+j omega_j^2 e_{1+j}
         for i in range(m):
             if c == 0:
-                sc[0, 1 + i, 0] = h2 * sp[SP_K] / sp[SP_N] * b[i]
-                sc[0, 1 + i, 1] = -h2 * sp[SP_K] * b[i]
+                sc[0, 1 + i, 0] = h2 * Kg / sp[SP_N] * b[i]
+                sc[0, 1 + i, 1] = -h2 * Kg * b[i]
             else:
                 sc[0, 1 + i, 1 + c] = -h2 * w2[c - 1] * b[i]
-    sc[0, 0, 0] = -h2 * sp[SP_K] / (sp[SP_N] * sp[SP_N]) / sp[SP_JM]
-    sc[0, 0, 1] = h2 * sp[SP_K] / sp[SP_N] / sp[SP_JM]
+    sc[0, 0, 0] = -h2 * Kg / (sp[SP_N] * sp[SP_N]) / sp[SP_JM]
+    sc[0, 0, 1] = h2 * Kg / sp[SP_N] / sp[SP_JM]
     # the series G_p = sum_j T^j / (2j + p)!, p = 0..4 at h, and at h/2 (T/4: 4^-j)
     coef = np.empty(8)
     for r in range(8):

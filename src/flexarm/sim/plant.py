@@ -10,6 +10,8 @@ import numpy as np
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
+from ..arm.drive import Drive
+from ..errors import ConfigError
 from .disturbance import Disturbance
 
 __all__ = ["FlexiblePlant", "RigidPlant"]
@@ -18,8 +20,24 @@ __all__ = ["FlexiblePlant", "RigidPlant"]
 class _Plant:
     rigid = False
 
-    def __init__(self, model: ArmModel):
+    def __init__(self, model: ArmModel, drive: Drive | None = None):
         self.model = model
+        self.drive = Drive() if drive is None else drive
+        if self.rigid and not self.drive.ideal:
+            raise ConfigError("simulation.plant = 'rigid' has no gear to twist: [drive] is "
+                              "for the flexible plant")
+
+    def energy(self, x) -> float:
+        """T + V of the undamped plant at x, J: the kinetic energy, the drive's spring
+        (:meth:`flexarm.arm.drive.Drive.potential`) and the beam's bending."""
+        m = self.model
+        p = m.params
+        x = np.asarray(x, float)
+        e, _ = self.drive.error(x[0])
+        delta = x[0] / p.gear_ratio + float(e) - x[1]
+        q = x[m.layout.q]
+        return float(m.kinetic_energy(x) + self.drive.potential(delta, p.gear_stiffness)
+                     + m.bending_energy(q))
 
     @property
     def name(self) -> str:
@@ -33,7 +51,13 @@ class _Plant:
         """The plant arrays of the compiled kernels (:meth:`ArmModel.kernel_arrays`).
 
         Build one tuple per simulation: the kernel writes into its scratch space."""
-        return self.model.kernel_arrays(self.rigid)
+        arrays = self.model.kernel_arrays(self.rigid)
+        if not self.drive.ideal:
+            sp = arrays[0]
+            sp[pk.SP_DRIVE:pk.SP_DRIVE + 8] = self.drive.kernel(self.model.params.gear_stiffness)
+            # the linear part ETD4 freezes: the curve's first (small-torque) segment
+            sp[pk.SP_K] = sp[pk.SP_DRIVE + 1]
+        return arrays
 
     def rhs(self, t, x, tau_m, disturbance=None):
         """dx/dt through the compiled kernel (for tests and solve_ivp references)."""
