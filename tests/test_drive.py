@@ -81,6 +81,7 @@ def _undamped(drive):
     return model, fa.FlexiblePlant(model, drive)
 
 
+@pytest.mark.long
 def test_the_undamped_plant_on_the_drive_conserves_its_energy():
     """No torque, no damping, the motor started 0.25 rad round (a 2.5 mrad twist: the gear
     mode rings through all three segments and the soft zone, and the motor turns with a
@@ -110,6 +111,7 @@ def test_the_undamped_plant_on_the_drive_conserves_its_energy():
     assert np.ptp(wrong) > 0.01 * E0
 
 
+@pytest.mark.long
 def test_the_loop_on_the_drive_follows_dop853():
     """The compiled loop (ETD4, its linear part frozen at K1) on the size-17 drive under
     a torque pulse against DOP853 on the same right-hand side: the hub within 1 % of its
