@@ -197,3 +197,42 @@ def test_a_scenarios_drive_table():
         resolve(raw, scen)
     raw.pop("drive")
     assert build(resolve(raw, scen)).plant.drive.ideal
+
+
+def test_the_rig_feedforward_is_told_the_drives_nominal_curve():
+    """controller.rig.stiffness_curve: by default the [drive] table's catalogue curve
+    ("drive"), written back as its five numbers, so that settings.toml reruns alike;
+    "linear" keeps the model's spring; a list is checked like a drive's curve.  A sweep
+    over drive.* keeps the nominal curve with the nominal design; --redesign does not.
+    Bad values are refused in one line naming the setting."""
+    from pathlib import Path
+
+    from flexarm.io.tomlfile import load_toml
+    from flexarm.scenario import resolve
+    from flexarm.sweep.plan import plan_sweep
+
+    scen = Path(fa.__file__).resolve().parents[2] / "scenarios"
+    raw = load_toml(scen / "rig_sine.toml")
+    assert resolve(raw, scen)["controller"]["rig"]["stiffness_curve"] == "linear"
+    raw["drive"] = {"preset": "size_17"}
+    st = resolve(raw, scen)
+    curve = [1.0e4, 1.4e4, 1.6e4, 3.9, 12.0]
+    assert st["controller"]["rig"]["stiffness_curve"] == curve
+    raw["controller"].setdefault("rig", {})["stiffness_curve"] = curve
+    assert resolve(raw, scen)["controller"]["rig"]["stiffness_curve"] == curve
+    raw["controller"]["rig"]["stiffness_curve"] = "linear"
+    assert resolve(raw, scen)["controller"]["rig"]["stiffness_curve"] == "linear"
+    for bad, what in (("cubic", "is not allowed"), ([1.0, 2.0], "is not allowed"),
+                      ([2e4, 1e4, 1.6e4, 3.9, 12.0], "K1, K2, K3"),
+                      ([1e4, 1.4e4, 1.6e4, 12.0, 3.9], "T1, T2")):
+        raw["controller"]["rig"]["stiffness_curve"] = bad
+        with pytest.raises(ConfigError) as err:
+            resolve(raw, scen)
+        msg = str(err.value)
+        assert "\n" not in msg and "controller.rig.stiffness_curve" in msg and what in msg
+    path = scen / "rig_sine_drive.toml"
+    for redesign, K2 in ((False, 1.4e4), (True, 1.5e4)):
+        plan = plan_sweep(path, ["drive.K2=1.2e4:1.5e4:2"], redesign=redesign)
+        point = resolve(plan.point_raw(plan.params(1)), scen)
+        assert point["drive"]["K2"] == 1.5e4
+        assert point["controller"]["rig"]["stiffness_curve"][1] == K2

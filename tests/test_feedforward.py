@@ -7,6 +7,7 @@ import scipy.integrate
 from scipy.interpolate import CubicSpline
 
 import flexarm as fa
+from flexarm.arm.drive import Drive
 from flexarm.control import feedforward as ff
 from flexarm.control import transition as tr
 
@@ -161,3 +162,36 @@ def test_sine_table_peak_torque_on_each_accurate_link(nl, peak):
     plan = tr.start_from_rest([m], SINE, orbits=[orbit])
     tab = ff.inverse_dynamics(m, plan.path, 2.0, 1e-3)
     assert tab.info["peak_torque_Nm"] == pytest.approx(peak, abs=1e-4)
+
+
+def test_the_feedforward_on_a_nominal_stiffness_curve(model, sine_plan):
+    """The inverse twists the gear along the drive's curve (issue 22).
+    - The planned motor angle puts the planned gear torque through the catalogue's
+      three-segment spring at every sample (1e-9 of the peak: the curve's inverse and
+      the spring agree to rounding).
+    - The held table, open loop on the plant with that drive, follows the sine within
+      2e-4 deg over [1, 5] s (measured 1.1e-4; the linear table on the linear plant,
+      3e-5: the curve's kinks make the twist rate jump, which a held torque can only
+      average).  Without the exact hold average of the twist's acceleration at the
+      kinks, the open loop drifted 0.012 deg/s.
+    - The linear table on that plant errs by the motor's inertia torque for the twist
+      rate it gets wrong: over 20 times more (measured 0.019 deg).  Closed loop it also
+      sets the motor's reference off by the twist it gets wrong, 1.3e-3 rad at the
+      sine's torque peak."""
+    orbit, plan, lin = sine_plan
+    drive = Drive.size_17(lost_motion=0.0, transmission_error=0.0, coulomb_friction=0.0,
+                          hysteresis_loss=0.0)
+    tab = ff.inverse_dynamics(model, plan.path, 5.0, 1e-3, drive=drive)
+    assert tab.info["stiffness_curve"] == "three_segment"
+    N, K = P.gear_ratio, P.gear_stiffness
+    twist = tab.x[:, 0] / N - tab.x[:, 1]
+    # the planned gear torque at the samples: the linear plan's, K times its twist
+    F = K * (lin.x[:, 0] / N - lin.x[:, 1])
+    assert np.abs(drive.torque(twist, K) - F).max() <= 1e-9 * np.abs(F).max()
+    plant = fa.FlexiblePlant(model, drive)
+    res = fa.simulate(plant, fa.OpenLoop(tab.t, tab.tau, model), 5.0)
+    w = res.t >= 1.0
+    err = np.degrees(np.abs(res.theta_J - SINE(res.t)[0])[w]).max()
+    assert err < 2e-4
+    res_lin = fa.simulate(plant, fa.OpenLoop(lin.t, lin.tau, model), 5.0)
+    assert np.degrees(np.abs(res_lin.theta_J - SINE(res_lin.t)[0])[w]).max() > 20 * err

@@ -310,6 +310,24 @@ def resolve_model(raw: dict) -> dict:
     return {"arm": params.to_dict(), "model": model}
 
 
+def _stiffness_curve(value, drive: dict):
+    """controller.rig.stiffness_curve resolved: ``"linear"``, or the [K1, K2, K3, T1, T2]
+    the feedforward inverts; ``"drive"`` (the default) is the plant's [drive] curve, the
+    catalogue's, where it has one: nominal data, like the model's K."""
+    if value == "drive":
+        if drive.get("stiffness_curve") != "three_segment":
+            return "linear"
+        return [float(drive[k]) for k in ("K1", "K2", "K3", "T1", "T2")]
+    if value == "linear":
+        return "linear"
+    if isinstance(value, list):
+        RigRules(stiffness_curve=tuple(value))          # its checks, one line each
+        return [float(v) for v in value]
+    raise ConfigError(f"controller.rig.stiffness_curve = {value!r} is not allowed: give "
+                      "'drive' (the [drive] table's curve), 'linear' or [K1, K2, K3, T1, T2] "
+                      "(N m/rad, N m)")
+
+
 def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     """Validate a scenario dict and fill in every default (the content of settings.toml)."""
     _check_top(raw)
@@ -332,6 +350,9 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     # the settings left to their rule (None) are left out: TOML has no null
     out["drive"] = {k: v for k, v in asdict(Drive.from_settings(drive_raw)).items()
                     if v is not None}
+    rig = out["controller"].get("rig")
+    if rig is not None:
+        rig["stiffness_curve"] = _stiffness_curve(rig["stiffness_curve"], out["drive"])
     sim = out["simulation"]
     if sim["duration"] <= 0:
         raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: "
@@ -430,8 +451,14 @@ def _resolve_controller(craw, base_dir, out):
         if k in ("slow", "fast") and k in craw and typ != "composite":
             raise ConfigError(f"controller.{k} is only allowed with controller.type = composite")
     if typ == "rig":
-        res["rig"] = _table({"rig": craw.get("rig", {})}, "controller.rig", RIG_KEYS)
+        rig_raw = craw.get("rig", {})
+        curve = "drive"
+        if isinstance(rig_raw, dict) and "stiffness_curve" in rig_raw:
+            rig_raw = dict(rig_raw)
+            curve = rig_raw.pop("stiffness_curve")
+        res["rig"] = _table({"rig": rig_raw}, "controller.rig", RIG_KEYS)
         r = res["rig"]
+        r["stiffness_curve"] = curve        # resolved against [drive] in resolve()
         lo, hi = r["payload_min"], r["payload_max"]
         if (lo is None) != (hi is None):
             given = "payload_min" if hi is None else "payload_max"
@@ -614,7 +641,9 @@ def _rig(c, ref, duration, cmodel, sensor):
                      payload_models=r["payload_models"], t_join=r["t_join"] or None,
                      reference_state=r["reference_state"], settle_time=r["settle_time"],
                      gear_range=(r["gear_min"], r["gear_max"]),
-                     friction_max=r["friction_max"])
+                     friction_max=r["friction_max"],
+                     stiffness_curve=(None if r["stiffness_curve"] == "linear"
+                                      else tuple(r["stiffness_curve"])))
     controller, _ = rig_controller(cmodel, sensor, task, rules, c["feedback"], r["plan"])
     return controller
 

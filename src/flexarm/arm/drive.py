@@ -314,6 +314,31 @@ class Drive:
         s = np.where(u <= a, u * u / (2 * a), u - 0.5 * a) if a > 0 else u
         return np.sign(d) * self._curve(s, gear_stiffness)[0]
 
+    def twist(self, torque, gear_stiffness: float):
+        """delta(T), rad: the twist that carries the spring torque T (N m), the inverse of
+        :meth:`torque`: the catalogue's phi(T) (module docstring), then the soft zone's
+        inverse, sqrt(2 a phi) inside it and phi + a/2 beyond."""
+        T = np.asarray(torque, float)
+        K1, K2, K3, T1, T2 = self.segments(gear_stiffness)
+        u = np.abs(T)
+        if math.isfinite(T1):
+            p1 = T1 / K1
+            p2 = p1 + (T2 - T1) / K2
+            s = np.where(u <= T1, u / K1,
+                         np.where(u <= T2, p1 + (u - T1) / K2, p2 + (u - T2) / K3))
+        else:
+            s = u / K1
+        a = 0.5 * self.lost_motion * ARCMIN
+        if a > 0:
+            s = np.where(s <= 0.5 * a, np.sqrt(2.0 * a * s), s + 0.5 * a)
+        return np.sign(T) * s
+
+    def curve_only(self) -> Drive:
+        """The drive's stiffness curve alone (friction, hysteresis, lost motion and the
+        transmission error off): what a feedforward told the nominal curve inverts."""
+        return Drive(stiffness_curve=self.stiffness_curve, K1=self.K1, K2=self.K2,
+                     K3=self.K3, T1=self.T1, T2=self.T2)
+
     def potential(self, delta, gear_stiffness: float):
         """V(delta) = int_0^delta T, J (exact: the zone lies in the first segment)."""
         u = np.abs(np.asarray(delta, float))

@@ -22,6 +22,16 @@ central differences on that grid; the term :math:`J_M N\ddot F/K` they feed is a
 5e-4 of the torque.  The paths are :math:`C^4` (:math:`\tau_M` contains
 :math:`\theta^{*(4)}` through the gear twist), so the torque is continuous.
 
+**A nominal stiffness curve** (``drive``: a :class:`flexarm.arm.drive.Drive` with the
+catalogue's three-segment curve, issue 22): :math:`\delta = \varphi(F)`, the curve's
+twist of the gear torque (:meth:`~flexarm.arm.drive.Drive.twist`; with gear damping,
+:math:`\varphi(F - c_J\dot\delta_0)`, :math:`\delta_0 = \varphi(F)`), and its rates by
+differences on the same grid.  The curve's kinks at :math:`T_1, T_2` leave one-step
+spikes in :math:`\ddot\delta` of :math:`\dot F\,\Delta(1/K)/h`, of order 0.01 N m at
+the motor on the paper's sine, which the hold's average spreads over the sample.  Only
+the curve is inverted: lost motion's inverse has an infinite slope at zero torque
+(docs/rig.md, "Lost motion").
+
 Zero-order hold
 ---------------
 The table entry of sample k is the average of the continuous torque over
@@ -378,11 +388,21 @@ def _derivatives(F, h):
     return d1, d2
 
 
-def _drive(model, hub, F, h):
-    """delta and its rates from F, then tau_M, along a grid (module docstring)."""
+def _drive(model, hub, F, h, drive=None):
+    """delta and its rates from F, then tau_M, along a grid (module docstring); ``drive``:
+    the nominal stiffness curve to invert (None or linear: the model's K)."""
     p = model.params
     N, K, cJ, JM, cM = (p.gear_ratio, p.gear_stiffness, p.joint_damping, p.motor_inertia,
                         p.motor_damping)
+    if drive is not None and drive.stiffness_curve != "linear":
+        curve = drive.curve_only()
+        delta = curve.twist(F, K)
+        if cJ:
+            # c_J ddelta + T(delta) = F, quasi-statically, as for the linear spring
+            delta = curve.twist(F - cJ * _derivatives(delta, h)[0], K)
+        ddelta, dddelta = _derivatives(delta, h)
+        tau = JM * N * (hub[2] + dddelta) + F / N + cM * N * (hub[1] + ddelta)
+        return tau, delta, ddelta, dddelta
     dF, ddF = _derivatives(F, h)
     delta = F / K
     ddelta = dF / K
@@ -406,7 +426,7 @@ def _substeps(beam: HubDrivenBeam, Ts: float) -> int:
 
 def inverse_dynamics(model, path, duration, sample_time=1e-3, z0=None, t0=0.0,
                      torque_limit=TORQUE_LIMIT, margin=0.0, hold_compensation=True,
-                     note="") -> FeedforwardPlan:
+                     note="", drive=None) -> FeedforwardPlan:
     """Exact inverse dynamics of a prescribed hub path, sampled for a ZOH controller.
 
     Parameters
@@ -427,6 +447,9 @@ def inverse_dynamics(model, path, duration, sample_time=1e-3, z0=None, t0=0.0,
         Torque kept for the feedback (N m).
     hold_compensation : bool
         Plan the torque for :class:`HoldCompensated` (module docstring).
+    drive : flexarm.arm.drive.Drive, optional
+        The nominal drive whose stiffness curve the twist follows (module docstring);
+        None: the model's linear spring.
     """
     tic = time.perf_counter()
     path = path_from_reference(path)
@@ -442,13 +465,22 @@ def inverse_dynamics(model, path, duration, sample_time=1e-3, z0=None, t0=0.0,
     planned = HoldCompensated(path, Ts) if hold_compensation else path
     run = beam.run_jets(t, planned.jet(t, 2), z0)
     h = Ts / m
-    tau, delta, ddelta, dddelta = _drive(model, run.hub, run.F, h)
+    tau, delta, ddelta, dddelta = _drive(model, run.hub, run.F, h, drive)
     # Simpson average over each hold interval (m even sub-intervals)
     w = np.ones(m + 1)
     w[1:-1:2], w[2:-1:2] = 4.0, 2.0
     w /= w.sum()
-    tab = tau[:-1].reshape(n_samples, m)
-    table = tab @ w[:-1] + np.append(tab[1:, 0], tau[-1]) * w[-1]
+    curved = drive is not None and drive.stiffness_curve != "linear"
+    p = model.params
+    # a curve's kinks make the twist rate jump, a one-step spike in its second derivative
+    # that Simpson's weights (4/3 or 2/3 of a step) would integrate wrongly, and the open
+    # loop would drift: that term's hold average is taken exactly, as the rate's change
+    # over the sample
+    avg = tau - p.motor_inertia * p.gear_ratio * dddelta if curved else tau
+    tab = avg[:-1].reshape(n_samples, m)
+    table = tab @ w[:-1] + np.append(tab[1:, 0], avg[-1]) * w[-1]
+    if curved:
+        table += p.motor_inertia * p.gear_ratio * np.diff(ddelta[::m]) / Ts
     # the reference state at the samples, on the path itself
     k = np.arange(n_samples) * m
     hub = path.jet(run.t[k], 2)
@@ -467,6 +499,7 @@ def inverse_dynamics(model, path, duration, sample_time=1e-3, z0=None, t0=0.0,
     _check_torque(tau[i], run.t[i], path, torque_limit, margin)
     info = {"peak_torque_Nm": float(abs(tau[i])), "t_peak_s": float(run.t[i]),
             "hold_compensation": hold_compensation, "substeps": m,
+            "stiffness_curve": "linear" if drive is None else drive.stiffness_curve,
             "seconds": time.perf_counter() - tic, "note": note}
     plan = FeedforwardPlan(model, path, Ts, t0 + Ts * np.arange(n_samples), table, tau[k],
                            x, dx, run.t, tau, info)

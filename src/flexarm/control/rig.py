@@ -80,6 +80,7 @@ import scipy.linalg
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
+from ..arm.drive import Drive
 from ..errors import ConfigError, DesignError
 from . import analysis
 from . import feedforward as ff
@@ -238,7 +239,11 @@ class RigRules:
     ``settle_time``: after a move, the time by which its ring must have died out (the
     residual metric's window starts there; the closed-loop plan's too); ``gear_range``:
     the factors on the gear stiffness the servo's bandwidth rule keeps stable
-    (``feedback = "servo"`` only).
+    (``feedback = "servo"`` only); ``friction_max``: the bound on the motor-side friction
+    the compensation is told (N m, :mod:`flexarm.control.friction`);
+    ``stiffness_curve``: the drive's nominal three-segment curve (K1, K2, K3, T1, T2; N m/rad
+    and N m at the joint, the catalogue's) whose twist the feedforward follows, None for
+    the model's linear spring (the linear loop is designed on the model's K either way).
     """
 
     sample_time: float = 1e-3
@@ -262,8 +267,23 @@ class RigRules:
     settle_time: float = 0.5
     gear_range: tuple = (0.7, 1.5)
     friction_max: float = 0.0
+    stiffness_curve: tuple | None = None
 
     def __post_init__(self):
+        if self.stiffness_curve is not None:
+            curve = tuple(self.stiffness_curve)
+            if len(curve) != 5 or not all(isinstance(v, int | float)
+                                          and not isinstance(v, bool) for v in curve):
+                raise ConfigError(f"controller.rig.stiffness_curve = {self.stiffness_curve!r} "
+                                  "is not allowed: give [K1, K2, K3, T1, T2] (N m/rad, N m), "
+                                  "'drive' or 'linear'")
+            try:
+                Drive(stiffness_curve="three_segment", K1=curve[0], K2=curve[1],
+                      K3=curve[2], T1=curve[3], T2=curve[4])
+            except ConfigError as exc:
+                raise ConfigError("controller.rig.stiffness_curve: "
+                                  + str(exc).replace("drive.", "")) from None
+            object.__setattr__(self, "stiffness_curve", tuple(float(v) for v in curve))
         if self.link_noise not in LINK_NOISE_RULES:
             raise ConfigError(f"controller.rig.link_noise = {self.link_noise!r} is not "
                               "allowed; choose one of " + ", ".join(LINK_NOISE_RULES))
@@ -299,6 +319,14 @@ class RigRules:
         if not 1 <= self.payload_models <= 8:
             raise ConfigError(f"controller.rig.payload_models = {self.payload_models} is out "
                               "of range: 1 to 8")
+
+    @property
+    def nominal_drive(self) -> Drive | None:
+        """The drive whose stiffness curve the feedforward inverts (None: linear)."""
+        if self.stiffness_curve is None:
+            return None
+        K1, K2, K3, T1, T2 = self.stiffness_curve
+        return Drive(stiffness_curve="three_segment", K1=K1, K2=K2, K3=K3, T1=T1, T2=T2)
 
     def without_compensation(self) -> RigRules:
         """These rules with the friction compensation off: what the design (its plan, its
@@ -380,7 +408,7 @@ def _tables(model, path, task: RigTask, rules: RigRules, margin):
                                          t_move_end=task.move_end, move_times=times)
     limit = rules.torque_limit
     tab = ff.inverse_dynamics(model, path, length, Ts, torque_limit=limit,
-                              margin=margin if limit else 0.0)
+                              margin=margin if limit else 0.0, drive=rules.nominal_drive)
     if task.is_move:
         # the beam's planned deflection, which a move's run is measured against
         ref = replace(ref, planned_tip=np.asarray(model.tip_deflection(tab.x)),
@@ -423,7 +451,7 @@ def _plan(params, n_modes, nonlinearity, task: RigTask, rules: RigRules):
             # the sine itself first: a reference the limit cannot follow is refused as such,
             # not as the resonance of the beam it would excite
             ff.inverse_dynamics(model, sine, 1.0 / task.frequency, Ts, torque_limit=limit,
-                                margin=margin)
+                                margin=margin, drive=rules.nominal_drive)
         orbit = _orbit(params, n_modes, nonlinearity, sine)
         plan = tr.start_from_rest([model], sine, t_join=rules.t_join, orbits=[orbit])
         models = [model]

@@ -3,7 +3,9 @@ drive with friction").
 
 The rig controllers of section 6 run on a plant whose drive is a size-17 harmonic drive
 (:class:`flexarm.arm.drive.Drive`), one effect at a time and then all of them.  The
-controllers are designed on the nominal model with its linear spring.  Each runs twice:
+controllers are designed on the nominal model with its linear spring; on a drive with the
+catalogue's stiffness curve their feedforward follows that curve
+(``RigRules.stiffness_curve``).  Each runs twice:
 without friction compensation, and told ``friction_max`` = 0.03 N m
 (:mod:`flexarm.control.friction`).  The new design is the servo on the sine and the LQG
 on the move, as in section 6.
@@ -59,6 +61,13 @@ def _run(model, ctrl, task, compensated, drive, dist):
     return res, m, ctrl.friction_estimate if compensated else None
 
 
+def _curve(drive):
+    """The nominal stiffness curve a design on ``drive`` is told (None: linear)."""
+    if drive.stiffness_curve == "linear":
+        return None
+    return (drive.K1, drive.K2, drive.K3, drive.T1, drive.T2)
+
+
 #: the drives of a quick run (``flexarm reproduce --quick``, the tests' run)
 QUICK_DRIVES = ("linear", "friction_0.03", "size_17")
 
@@ -73,19 +82,24 @@ def drive_section(out, dur, lines, metrics, settings, quick: bool = False):
     tasks = {"sine": RigTask.sine(PAPER["reference_amplitude"],
                                   PAPER["reference_frequency"], dur),
              "rest_to_rest": RigTask.rest_to_rest(0.0, 1.0, 0.0, 1.0, R2R_DURATION)}
-    rules = {False: RigRules(), True: RigRules(friction_max=FRICTION_MAX)}
     table: dict = {}
     curves = []
     drives = [d for d in DRIVES if not quick or d[0] in QUICK_DRIVES]
-    # each controller designed once (simulate resets it before every run)
-    ctrls = {(ckey, comp): rig_controller(model, sensors, tasks[kind], rules[comp],
-                                          feedback)[0]
-             for ckey, _, kind, feedback in CONTROLLERS for comp in (False, True)}
+    # each controller designed once per nominal curve (simulate resets it before every
+    # run): a drive with the catalogue's curve tells the feedforward that curve
+    ctrls = {}
+    for ckey, _, kind, feedback in CONTROLLERS:
+        for comp in (False, True):
+            for curve in {_curve(d) for _, _, d in drives}:
+                rules = RigRules(friction_max=FRICTION_MAX if comp else 0.0,
+                                 stiffness_curve=curve)
+                ctrls[ckey, comp, curve] = rig_controller(model, sensors, tasks[kind],
+                                                          rules, feedback)[0]
     for dkey, _, drive in drives:
         for ckey, _, kind, _ in CONTROLLERS:
             for comp in (False, True):
-                res, m, est = _run(model, ctrls[ckey, comp], tasks[kind], comp, drive,
-                                   dist)
+                res, m, est = _run(model, ctrls[ckey, comp, _curve(drive)], tasks[kind],
+                                   comp, drive, dist)
                 names = (("max_abs_error_deg", "tip_vibration_mm") if kind == "sine"
                          else ("hub_error_deg", "residual_tip_mm"))
                 row = {n: m.get(n) for n in names}
@@ -128,7 +142,9 @@ def _report(lines, table, drives):
         "1.5 F_c and v_s = 1 rad/s, the flexspline's hysteresis, the catalogue's "
         "three-segment stiffness, lost motion, the transmission error), one effect at a "
         "time and then all of them. The controllers are designed on the nominal model, "
-        "with its linear spring. Each runs without friction compensation, and then told "
+        "with its linear spring; on a drive with the catalogue's stiffness curve their "
+        "feedforward follows that curve (`controller.rig.stiffness_curve`). Each runs "
+        "without friction compensation, and then told "
         f"only a bound, `friction_max = {FRICTION_MAX:g}` N m (`flexarm.control.friction`: "
         "a feedforward along the plan, its level estimated online). Sine: max abs hub "
         "error over t >= 1 s [deg]. Move: hub error and residual tip over t >= 1.5 s "
@@ -159,5 +175,8 @@ def _report(lines, table, drives):
         "- the move stops 0.004-0.006 deg short of its target and sticks there (without "
         "compensation it hunts at rest: the disturbance estimator integrates the stuck "
         "motor's friction);",
-        "- hysteresis and lost motion are not compensated.", "",
+        "- hysteresis and the transmission error are not compensated;",
+        "- lost motion alone, with no friction or hysteresis to damp its crossings, makes "
+        "the sine's loops diverge: the gear's stiffness falls towards zero in its soft zone, "
+        "below what the loops are stable for (docs/rig.md, \"Lost motion\").", "",
         "![drive sine error](drive_sine_error.png)", ""]

@@ -13,7 +13,9 @@ scenario key (``arm.tip_mass``, ``disturbance.amplitude``, ``controller.slow.lam
 The *plant* takes the varied ``arm.*`` values while the *controller* keeps the nominal
 model: the scenario's ``controller.model`` (the arm the controller is designed on, by
 default a copy of ``[arm]``) is pinned to its nominal value before the point's values
-are set.  That is the point of a robustness sweep: one controller, designed once on the
+are set, and so is the rig feedforward's nominal stiffness curve
+(``controller.rig.stiffness_curve``) when ``drive.*`` keys vary.  That is the point of a
+robustness sweep: one controller, designed once on the
 arm one believes in, against the arms it may meet.  Varying ``controller.model.*`` or
 any other ``controller.*`` key changes the controller.
 
@@ -407,6 +409,12 @@ def plan_sweep(scenario, vary=(), sample=(), samples: int | None = None,
         if not isinstance(raw["controller"], dict):
             raise ConfigError("controller must be a table")
         raw["controller"]["model"] = copy.deepcopy(nominal["controller"]["model"])
+    rig = nominal["controller"].get("rig")
+    if not redesign and rig is not None and any(k.startswith("drive.") for k in keys):
+        # likewise the drive's nominal stiffness curve, which the rig feedforward inverts
+        raw.setdefault("controller", {})
+        raw["controller"].setdefault("rig", {})
+        raw["controller"]["rig"]["stiffness_curve"] = copy.deepcopy(rig["stiffness_curve"])
     integer_keys = set()
     for v in vary:
         if _check_key(raw, nominal, base_dir, v.key, sorted({v.lo, v.hi}), resolve):
