@@ -148,6 +148,35 @@ def test_the_hysteresis_loop_has_the_catalogues_width_and_its_area():
     assert width <= ARCMIN and width == pytest.approx(ARCMIN, rel=3e-3)
 
 
+def test_etd4_on_hysteresis_in_closed_loop_agrees_with_rk4():
+    """The servo's sine on 1 arcmin of hysteresis, integrated by ETD4 at its substep rule
+    (10 per ms: HYSTERESIS_OMEGA_H) and by RK4 at omega h <= 0.1 (53 per ms).  The loop
+    keeps a small oscillation at 80-90 Hz on the hysteresis element, whose phase differs
+    between integrators but whose amplitude converges (ETD4 at 8, 10, 48 substeps: 4.8,
+    5.4, 5.9e-4 deg; RK4 at 53: 5.5e-4): the two max hub errors over [1, 2] s agree
+    within 25 %, and both are below 0.001 deg.  ETD4 at 3 substeps, before the rule, made
+    a numerical limit cycle of 0.0077 deg."""
+    from pathlib import Path
+
+    from flexarm.io.tomlfile import load_toml
+    from flexarm.scenario import build, resolve
+
+    scen = Path(fa.__file__).resolve().parents[2] / "scenarios"
+    err = {}
+    for integ in ("etd4", "rk4"):
+        raw = load_toml(scen / "rig_sine.toml")
+        raw["drive"] = {"hysteresis_loss": 1.0}
+        raw["simulation"].update(duration=2.0, integrator=integ,
+                                 omega_h=0.5 if integ == "etd4" else 0.1)
+        s = build(resolve(raw, scen))
+        res = s.run()
+        assert res.status == 0
+        assert res.substeps == (10 if integ == "etd4" else 53)
+        err[integ] = np.degrees(np.abs(res.error[res.t >= 1.0])).max()
+    assert max(err.values()) < 1e-3
+    assert err["etd4"] == pytest.approx(err["rk4"], rel=0.25)
+
+
 @pytest.mark.long
 def test_the_loop_follows_a_stiff_reference_and_friction_work_is_the_energy_lost():
     """Motor friction, output friction and hysteresis on the undamped plant (linear

@@ -284,6 +284,16 @@ class Drive:
         return max(math.sqrt(max_tangent(motor) / params.motor_inertia),
                    math.sqrt(max_tangent(joint) / params.joint_inertia))
 
+    def hysteresis_frequency(self, params) -> float:
+        """sqrt(2 sigma_h / (J_M N^2)), rad/s: the flexspline's hysteresis element on its
+        stiff branch (just after a reversal its tangent is twice its stiffness) against
+        the motor's inertia seen at the joint; 0 without hysteresis.  ETD4's substep rule
+        counts it (:class:`flexarm.sim.integrator.ETD4`)."""
+        _, _, hyst = self.friction_elements(params)
+        if not hyst.has_bristle:
+            return 0.0
+        return math.sqrt(max_tangent(hyst) / (params.motor_inertia * params.gear_ratio**2))
+
     def segments(self, gear_stiffness: float):
         """(K1, K2, K3, T1, T2) of the curve; the linear spring as three equal segments."""
         if self.stiffness_curve == "linear":

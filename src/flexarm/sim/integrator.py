@@ -140,6 +140,17 @@ class RK4:
         return np.zeros((7, 0, 0))
 
 
+#: ETD4's step on a drive with hysteresis: omega_hyst h <= this
+#: (:meth:`flexarm.arm.drive.Drive.hysteresis_frequency`).  The hysteresis state is
+#: relaxed at the twist rate of the substep's start, so a reversal inside a substep moves
+#: it the wrong way for the rest of that substep, and the error feeds the gear mode.
+#: Measured on rig_sine with 1 arcmin of loss (omega_hyst = 376 rad/s), hub error over
+#: [1, 2] s by substeps per ms: 3 -> 0.0077 deg (a numerical limit cycle at 84 Hz),
+#: 5 -> 0.0016, 6 -> 0.00097, 8 -> 0.00048, 10 -> 0.00054, 48 -> 0.00059; RK4 at 53 ->
+#: 0.00055.  0.04 gives 10 substeps there, 11 for the size-17 drive.
+HYSTERESIS_OMEGA_H = 0.04
+
+
 @dataclass(frozen=True)
 class ETD4:
     """ETDRK4 with the linear part frozen at each sample (module docstring).
@@ -175,9 +186,11 @@ class ETD4:
         # the drive's micro-damping stays explicit: its rate times h at most 1, where
         # RK4's stage on a decay is within 2 % of exp(-rate h) (flexarm.arm.friction)
         rate = getattr(plant, "explicit_rate", 0.0)
+        omega_hyst = getattr(plant, "hysteresis_frequency", 0.0)
         return max(self.min_substeps,
                    math.ceil(sample_time * omega_b / self.omega_h - 1e-9),
-                   math.ceil(sample_time * rate - 1e-9))
+                   math.ceil(sample_time * rate - 1e-9),
+                   math.ceil(sample_time * omega_hyst / HYSTERESIS_OMEGA_H - 1e-9))
 
     def matrices(self, plant, hstep: float) -> np.ndarray:
         """Scratch for the (7, ns, ns) matrices of :func:`etd_matrices`, which the kernel

@@ -81,6 +81,13 @@ class _Plant:
         return 0.0 if self.rigid else self.drive.explicit_rate(self.model.params)
 
 
+    @property
+    def hysteresis_frequency(self) -> float:
+        """The drive's hysteresis element on its stiff branch, rad/s
+        (:meth:`flexarm.arm.drive.Drive.hysteresis_frequency`); 0 without one."""
+        return 0.0 if self.rigid else self.drive.hysteresis_frequency(self.model.params)
+
+
 class FlexiblePlant(_Plant):
     """The full nonlinear n-mode plant of :class:`ArmModel`."""
 
