@@ -175,7 +175,9 @@ def _report(lines, table, drives):
         "- the move stops 0.004-0.006 deg short of its target and sticks there (without "
         "compensation it hunts at rest: the disturbance estimator integrates the stuck "
         "motor's friction);",
-        "- hysteresis and the transmission error are not compensated;",
+        "- the transmission error's amplitude at the joint, 0.0083 deg, shows in the hub "
+        "at the sine's motor speeds, where a 1 kHz loop acting through the motor cannot "
+        "cancel it (docs/rig.md, \"The transmission error\");",
         "- lost motion alone, with no friction or hysteresis to damp its crossings, makes "
         "the sine's loops diverge: the gear's stiffness falls towards zero in its soft zone, "
         "below what the loops are stable for (docs/rig.md, \"Lost motion\").", "",
