@@ -35,6 +35,8 @@ from .arm import (
     frequency_function,
     pinned_modes,
 )
+from .arm.capture import PayloadChange
+from .arm.drive import Drive
 from .control import (
     PAPER_FAST_GAIN,
     PD,
@@ -72,6 +74,7 @@ from .sim import (
 from .sim.closed_loop_plan import rig_controller
 
 __all__ = [
+    "PayloadChange", "Drive",
     "ArmParameters", "TABLE_I", "ModeSet", "clamped_mass_modes", "pinned_modes",
     "frequency_function", "ArmModel", "StateLayout", "NONLINEARITIES",
     "SingularPerturbation", "controllable", "SMC", "FuzzySMC", "PD", "ComputedTorque",

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .arm import MAX_MODES, NONLINEARITIES, ArmModel, ArmParameters, Sensor, SensorSet
+from .arm.capture import PayloadChange
 from .arm.drive import Drive
 from .arm.sensors import RIG_DEFAULTS, SENSOR_KINDS
 from .control import (
@@ -210,8 +211,10 @@ for _kind, _keys in CHANNEL_KEYS.items():
     if "full_scale" in RIG_DEFAULTS[_kind]:
         _keys["full_scale"] = (_NUM, RIG_DEFAULTS[_kind]["full_scale"], 1e-12, 1e12)
 TOP_KEYS = ("arm", "model", "drive", "controller", "reference", "disturbance", "simulation",
-            "metrics",
+            "metrics", "events",
             "sensors", "title", "description")
+#: an [[events]] entry: a payload caught or released at the tip (flexarm.arm.capture)
+EVENT_KEYS = ("time", "tip_mass", "tip_inertia")
 
 
 def _check(key, value, spec):
@@ -328,6 +331,42 @@ def _stiffness_curve(value, drive: dict):
                       "(N m/rad, N m)")
 
 
+def _resolve_events(events, out) -> list:
+    """[[events]]: payload changes at the tip during the run, in time order, each checked
+    as the arm's payload (flexarm.arm.parameters) and inside the run."""
+    if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+        raise ConfigError("events must be an array of tables ([[events]] with time, "
+                          "tip_mass and optionally tip_inertia)")
+    res = []
+    for e in events:
+        for k in e:
+            if k not in EVENT_KEYS:
+                raise ConfigError(f"events.{k} is not an event setting; known: "
+                                  + ", ".join(EVENT_KEYS))
+        for k in ("time", "tip_mass"):
+            if k not in e:
+                raise ConfigError(f"events.{k} is missing: each [[events]] entry needs time "
+                                  "(s) and tip_mass (kg)")
+        ev = PayloadChange(e["time"], e["tip_mass"], e.get("tip_inertia"))
+        duration = out["simulation"]["duration"]
+        if not 0.0 < ev.time < duration:
+            raise ConfigError(f"events.time = {ev.time:g} s is out of range: an event must "
+                              f"lie inside the run, 0 < time < simulation.duration = "
+                              f"{duration:g} s")
+        changes = {"tip_mass": ev.tip_mass}
+        if ev.tip_inertia is not None:
+            changes["tip_inertia"] = ev.tip_inertia
+        ArmParameters(**{**out["arm"], **changes})      # the arm's own payload bounds
+        res.append(ev.describe())
+    if res and out["model"]["nonlinearity"] != "elastica":
+        raise ConfigError(f"events: a payload changed during a run needs model.nonlinearity "
+                          f"= 'elastica' (given {out['model']['nonlinearity']!r})")
+    if res and out["simulation"]["plant"] == "rigid":
+        raise ConfigError("events: a payload changed during a run needs simulation.plant = "
+                          "'flexible'")
+    return sorted(res, key=lambda d: d["time"])
+
+
 def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     """Validate a scenario dict and fill in every default (the content of settings.toml)."""
     _check_top(raw)
@@ -353,6 +392,7 @@ def resolve(raw: dict, base_dir: Path | None = None) -> dict:
     rig = out["controller"].get("rig")
     if rig is not None:
         rig["stiffness_curve"] = _stiffness_curve(rig["stiffness_curve"], out["drive"])
+    out["events"] = _resolve_events(raw.get("events", []), out)
     sim = out["simulation"]
     if sim["duration"] <= 0:
         raise ConfigError(f"simulation.duration = {sim['duration']:g} is out of range: "
@@ -539,6 +579,7 @@ class Scenario:
     sensor: Sensor
     duration: float
     x0: np.ndarray
+    events: tuple = ()
 
     @property
     def reference(self):
@@ -549,7 +590,7 @@ class Scenario:
         ``progress`` as in :func:`flexarm.simulate`."""
         return simulate(self.plant, self.controller, self.duration, self.disturbance,
                         self.x0, self.integrator, self.recorder, self.sensor,
-                        progress=progress)
+                        progress=progress, events=self.events)
 
     def metrics(self, res) -> dict:
         """The run's metrics with the scenario's ``[metrics]`` settings."""
@@ -557,6 +598,8 @@ class Scenario:
         out = run_metrics(res, m["settle_time"], self.reference, m["residual_delay"],
                           m["settling_band"], m["tip_vibration"])
         out["substeps"] = res.substeps
+        if "events" in res.info:        # payloads caught or released (flexarm.arm.capture)
+            out["events"] = [dict(e) for e in res.info["events"]]
         if "controller_status" in res.info:    # a block controller's gate (control.faults)
             out["controller_status"] = dict(res.info["controller_status"])
         info = getattr(self.controller, "info", None)
@@ -746,8 +789,10 @@ def build(settings: dict) -> Scenario:
         controller = _statespace(c, cmodel, sensor)
     integrator = make_integrator(sim["integrator"] or default_integrator_name(nl, plant.rigid),
                                  sim["omega_h"])
+    events = tuple(PayloadChange(e["time"], e["tip_mass"], e.get("tip_inertia"))
+                   for e in st.get("events", []))
     return Scenario(st, model, cmodel, plant, controller, disturbance, integrator,
-                    Recorder(sim["record_rate"]), sensor, sim["duration"], x0)
+                    Recorder(sim["record_rate"]), sensor, sim["duration"], x0, events)
 
 
 def load_scenario(path) -> Scenario:

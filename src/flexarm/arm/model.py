@@ -65,9 +65,10 @@ class ArmModel:
     """
 
     def __init__(self, params: ArmParameters = TABLE_I, n_modes: int = 2,
-                 nonlinearity: str = "elastica"):
+                 nonlinearity: str = "elastica", modes: ModeSet | None = None):
         self.params = params
-        self.modes: ModeSet = clamped_mass_modes(params, n_modes)
+        # a given basis (with_payload): the shapes of another payload, this arm's masses
+        self.modes: ModeSet = clamped_mass_modes(params, n_modes) if modes is None else modes
         self.link: Link = make_link(nonlinearity, self.modes, params)
         self.nonlinearity = nonlinearity
         self.layout = StateLayout(self.modes.n)

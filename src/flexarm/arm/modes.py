@@ -142,6 +142,9 @@ class ModeSet:
     omega: np.ndarray
     coeffs: np.ndarray
     family: str = "clamped"
+    #: the payload whose modes these are, when it is not ``params``'s
+    #: (:meth:`with_payload`): (tip_mass, tip_inertia); None for the arm's own modes
+    basis_payload: tuple | None = None
 
     @property
     def n(self) -> int:
@@ -206,6 +209,27 @@ class ModeSet:
         p = self.params
         return (p.rho_a * self._gram(0) + p.tip_mass * np.outer(self.tip, self.tip)
                 + p.tip_inertia * np.outer(self.tip_slope, self.tip_slope))
+
+    @cached_property
+    def modal_mass(self) -> np.ndarray:
+        """The modal mass the equations use: the identity for the arm's own modes (exactly,
+        by their normalisation), :attr:`mass_matrix` for another payload's
+        (:meth:`with_payload`)."""
+        if self.basis_payload is None:
+            return np.eye(self.n)
+        return self.mass_matrix
+
+    def with_payload(self, tip_mass: float, tip_inertia: float | None = None) -> ModeSet:
+        """These shapes on the arm with another payload: a Ritz basis whose modal mass is
+        no longer the identity but whose bending stiffness stays diag(omega^2)
+        (int EI phi_i'' phi_j'' does not involve the payload).  A payload caught during a
+        run keeps the run's coordinates so (:mod:`flexarm.arm.capture`)."""
+        p = self.params
+        new = p.replace(tip_mass=float(tip_mass),
+                        tip_inertia=p.tip_inertia if tip_inertia is None else float(tip_inertia))
+        own = self.basis_payload or (p.tip_mass, p.tip_inertia)
+        return ModeSet(new, self.beta_L, self.omega, self.coeffs, self.family,
+                       None if own == (new.tip_mass, new.tip_inertia) else own)
 
     @cached_property
     def displacement_gram(self) -> np.ndarray:

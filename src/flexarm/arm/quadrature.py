@@ -285,6 +285,7 @@ def elastica_quadrature(modes: ModeSet, nq: int | None = None) -> ElasticaQuadra
     P = np.ones((nq, n + 1))
     P[:, 1:] = modes.shape(s, 1).T
     M_lin = np.eye(n + 1)
+    M_lin[1:, 1:] = modes.modal_mass
     M_lin[0, 0] = p.hub_inertia_rigid
     M_lin[0, 1:] = M_lin[1:, 0] = modes.coupling
     dM = M_lin - P.T @ W @ P

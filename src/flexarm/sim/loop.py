@@ -18,6 +18,7 @@ import numpy as np
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
+from ..arm.capture import PayloadChange, after_change, payload_change
 from ..arm.sensors import Sensor, SensorSet
 from ..control import kernel as ck
 from ..control.laws import Controller, _Compiled
@@ -101,7 +102,8 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
              integrator: RK4 | ETD4 | None = None,
              recorder: Recorder | None = None, sensor: Sensor | SensorSet | None = None,
              raise_on_divergence: bool = False,
-             force_python: bool = False, progress: bool | None = False) -> SimulationResult:
+             force_python: bool = False, progress: bool | None = False,
+             events=()) -> SimulationResult:
     """Simulate the sampled-data closed loop for ``duration`` seconds.
 
     Parameters
@@ -135,6 +137,12 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         A progress bar on stderr for a run that takes more than a few seconds: False
         (default) never, True always, None when stderr is a terminal (``flexarm
         simulate``).
+    events : sequence of PayloadChange
+        Payloads caught or released at the tip during the run
+        (:mod:`flexarm.arm.capture`: the contact law, the model after).  Each acts at the
+        recorded sample instant nearest its time; the controller is not told.  The
+        result's ``info["events"]`` records each (its time, kind, the energy and the
+        angular momentum before and after).
     """
     disturbance = Disturbance() if disturbance is None else disturbance
     integrator = default_integrator(plant) if integrator is None else integrator
@@ -144,7 +152,22 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     sensor = _measurement(controller, sensor, model)
     Ts = float(controller.sample_time)
     n_samples = _check_duration(duration, Ts)
-    n_sub_needed = integrator.substeps(plant, Ts)
+    events = sorted(events, key=lambda e: e.time)
+    for e in events:
+        if not isinstance(e, PayloadChange):
+            raise ConfigError(f"events: {e!r} is not a PayloadChange")
+        if not 0.0 < e.time < n_samples * Ts:
+            raise ConfigError(f"events.time = {e.time:g} s is out of range: an event must "
+                              f"lie inside the run, 0 < time < {n_samples * Ts:g} s")
+    if events and plant.rigid:
+        raise ConfigError("events: a payload changed during a run needs the flexible plant "
+                          "(simulation.plant = 'flexible')")
+    # the plants of the run, one per payload; the step is the stiffest one's
+    plants = [plant]
+    for e in events:
+        m = after_change(plants[-1].model, e.tip_mass, e.tip_inertia)
+        plants.append(type(plant)(m, plant.drive))
+    n_sub_needed = max(integrator.substeps(pl, Ts) for pl in plants)
     if n_sub_needed > MAX_SUBSTEPS:
         raise ConfigError(
             f"model.n_modes = {model.n_modes}: the plant's fastest mode needs "
@@ -201,6 +224,24 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         rp, rtab = np.array([0.0, 0, 0, 0, 0]), np.zeros((2, 4))
     if callable(getattr(controller, "check_horizon", None)):
         controller.check_horizon(n_samples)
+    # each event at a recorded sample (a chunk of the loop starts on one), inside the run
+    k_events = [min(max(z_every * round(e.time / (Ts * z_every)), z_every),
+                    z_every * ((n_samples - 1) // z_every)) for e in events]
+    event_log = []
+
+    def apply_event(i, k, x, arrays, held, dx_carry):
+        """The payload change of event i at sample k: the state after, the new plant's
+        arrays (the drive's memory carried over) and dx/dt for the accelerometer."""
+        e = events[i]
+        model_after, x_after, info = payload_change(plants[i].model, x, e.tip_mass,
+                                                    e.tip_inertia)
+        new = plants[i + 1].arrays()
+        new[0][pk.SP_MEM:pk.SP_SIZE] = arrays[0][pk.SP_MEM:pk.SP_SIZE]
+        if dx_carry is not None:
+            pk.rhs(k * Ts, x_after, float(held), *new, dp, entry, dx_carry)
+        event_log.append({"time": k * Ts, **info})
+        return x_after, new
+
     if isinstance(controller, _Compiled) and not force_python:
         cp, cs, kf, aq, ctab, grid = controller.kernel()
         blocks = controller.blocks()
@@ -209,9 +250,15 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         chunk = max(z_every, z_every * round(CHUNK_SECONDS / Ts / z_every))
         carry, dx_carry = np.zeros(2 + nz), np.zeros(ns)
         k0, nrec, status, k_bad = 0, 0, STATUS_OK, n_samples
+        next_event = 0
         bar = _progress(n_samples * Ts, progress)
         while k0 < n_samples:
+            if next_event < len(events) and k0 == k_events[next_event]:
+                x, arrays = apply_event(next_event, k0, x, arrays, carry[0], dx_carry)
+                next_event += 1
             n = min(chunk, n_samples - k0)
+            if next_event < len(events):
+                n = min(n, k_events[next_event] - k0)
             last = k0 + n == n_samples
             status, nr, kb = closed_loop(
                 x, 0.0, Ts, n, n_sub, rec_sub, *arrays, dp, entry, integrator.method, etd,
@@ -229,11 +276,22 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         bar.close()
     else:
         noise = noise_stream.next(n_samples)
-        status, nrec, k_bad = _python_loop(
-            controller, plant, sensor, x, Ts, n_samples, n_sub, rec_sub, arrays, dp, entry,
-            rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z, x_last,
-            integrator.method, etd)
+        loop_state = {"held": 0.0, "pending": 0.0, "z_prev": 0.0, "sub_count": 0, "nrec": 0}
+        bounds_k = [0, *k_events, n_samples]
+        for i in range(len(bounds_k) - 1):
+            if i > 0:
+                x, arrays = apply_event(i - 1, bounds_k[i], x, arrays, loop_state["held"],
+                                        None)
+            status, nrec, k_bad = _python_loop(
+                controller, plant, sensor, x, Ts, n_samples, n_sub, rec_sub, arrays, dp,
+                entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
+                x_last, integrator.method, etd, bounds_k[i], bounds_k[i + 1], loop_state)
+            if status != STATUS_OK:
+                break
+            x = x_last.copy()
     info = {"x_final": x_last}
+    if events:
+        info["events"] = event_log
     if status == STATUS_OK:
         message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
                    f"{n_sub} {integrator.name} substeps each")
@@ -334,21 +392,27 @@ def divergence_bounds(model: ArmModel) -> np.ndarray:
 
 def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp,
                  entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
-                 x_last, method, etd):
-    """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller."""
+                 x_last, method, etd, k_begin=0, k_end=None, state=None):
+    """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller: samples
+    ``k_begin`` to ``k_end`` of a run of ``n_samples``; ``state`` (held and pending
+    torques, the last measurement, the substep and record counts) carries the loop from
+    one segment to the next (a payload change between them)."""
     channels = None if sensor.ideal else sensor.kernel(plant.model, Ts)
     x = x0.copy()
     work = np.empty((pk.WORK_ROWS, x.size))
     nw = np.empty((4, x.size // 2))
     hstep = Ts / n_sub
-    nrec = 0
-    sub_count = 0
+    state = {"held": 0.0, "pending": 0.0, "z_prev": 0.0, "sub_count": 0,
+             "nrec": 0} if state is None else state
+    k_end = n_samples if k_end is None else k_end
+    nrec = state["nrec"]
+    sub_count = state["sub_count"]
     buf = np.empty(3)
-    held = 0.0
-    pending = 0.0
+    held = state["held"]
+    pending = state["pending"]
     z_every = samples_per_record(n_sub, rec_sub)
-    z_prev = 0.0
-    for k in range(n_samples):
+    z_prev = state["z_prev"]
+    for k in range(k_begin, k_end):
         t = k * Ts
         if sensor.ideal:
             z = x.copy()
@@ -392,6 +456,10 @@ def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, a
                 and abs(x[0] / arrays[0][pk.SP_N] - x[1]) <= bounds[-1]):
             x_last[:] = x
             return -1, nrec, k
+    state.update(held=held, pending=pending, z_prev=z_prev, sub_count=sub_count, nrec=nrec)
+    if k_end < n_samples:
+        x_last[:] = x
+        return 0, nrec, k_end
     if sub_count % rec_sub == 0 and nrec < out_t.size:
         out_t[nrec] = n_samples * Ts
         out_x[nrec] = x

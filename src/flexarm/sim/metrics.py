@@ -115,27 +115,44 @@ def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) ->
 
     dt = float(np.median(np.diff(res.t)))
     model = res.model
-    try:
-        key = (model.params, model.n_modes, model.nonlinearity, reference, dt)
-        hash(key)
-    except TypeError:
-        key = None
-    try:
-        forced, grid, t0, T = (_forced_cached(*key) if key is not None
-                               else _forced(model, reference, dt))
-    except DesignError as exc:
-        return {"tip_vibration_mm": None, "tip_vibration_note": str(exc)}
+    # a run whose payload changed (flexarm.arm.capture): each stretch against the orbit of
+    # the payload the plant then had
+    stretches = [(-np.inf, model.params)]
+    for e in res.info.get("events", ()):
+        stretches.append((e["time"], model.params.replace(tip_mass=e["tip_mass_kg"][1],
+                                                          tip_inertia=e["tip_inertia_kg_m2"][1])))
     w = res.t >= min(settle_time, res.t[-1])
-    phase = np.mod(res.t[w] - t0, T)
-    if grid is None:
-        # the record step divides the period: the orbit is tabulated at the samples
-        along = forced[np.round(phase / dt).astype(int) % forced.size]
-    else:
-        # it does not: the orbit on its own grid, interpolated periodically (cubic)
-        along = grid(phase)
+    along = np.empty(int(w.sum()))
+    t_w = res.t[w]
+    peak = 0.0
+    for i, (t_a, params) in enumerate(stretches):
+        t_b = stretches[i + 1][0] if i + 1 < len(stretches) else np.inf
+        sel = (t_w >= t_a) & (t_w < t_b)
+        try:
+            key = (params, model.n_modes, model.nonlinearity, reference, dt)
+            hash(key)
+        except TypeError:
+            key = None
+        try:
+            forced, grid, t0, T = (_forced_cached(*key) if key is not None else
+                                   _forced(model.with_params(tip_mass=params.tip_mass,
+                                                             tip_inertia=params.tip_inertia),
+                                           reference, dt))
+        except DesignError as exc:
+            return {"tip_vibration_mm": None, "tip_vibration_note": str(exc)}
+        peak = max(peak, float(np.abs(forced).max()))
+        if not sel.any():
+            continue
+        phase = np.mod(t_w[sel] - t0, T)
+        if grid is None:
+            # the record step divides the period: the orbit is tabulated at the samples
+            along[sel] = forced[np.round(phase / dt).astype(int) % forced.size]
+        else:
+            # it does not: the orbit on its own grid, interpolated periodically (cubic)
+            along[sel] = grid(phase)
     vib = np.abs(res.u_tip[w] - along) * 1e3
-    return {"tip_vibration_mm": _finite(vib.max()),
-            "forced_tip_mm": _finite(np.abs(forced).max() * 1e3)}
+    return {"tip_vibration_mm": _finite(vib.max()) if vib.size else None,
+            "forced_tip_mm": _finite(peak * 1e3)}
 
 
 def _forced(model, reference, dt):
