@@ -80,6 +80,23 @@ def test_drawn_tip_is_the_model_tip_at_the_frame_time(run):
     anim.close()
 
 
+def test_a_payload_change_is_shown(run):
+    """A run's [[events]]: before the change the tip's marker and no note; after it the
+    marker's area in proportion to the payload, and the note says what was caught."""
+    model, columns = run
+    m0 = model.params.tip_mass
+    anim = ArmAnimation(model, columns, fps=10.0, events=[{"time": 2.0, "tip_mass": 2 * m0}])
+    try:
+        before = anim.draw(int(np.searchsorted(anim.times, 1.0)))
+        assert before["payload"].get_text() == ""
+        assert before["tip"].get_markersize() == pytest.approx(8.0)
+        after = anim.draw(int(np.searchsorted(anim.times, 3.0)))
+        assert after["payload"].get_text().startswith(f"caught {m0:g} kg at 2 s")
+        assert after["tip"].get_markersize() == pytest.approx(8.0 * np.sqrt(2.0))
+    finally:
+        anim.close()
+
+
 def test_frame_between_records_is_interpolated(run):
     model, columns = run
     anim = ArmAnimation(model, columns, fps=30.0, speed=0.7)

@@ -239,7 +239,11 @@ def cmd_animate(args) -> int:
                                                                 dict) else None
     title = (raw.get("title") or run_dir.resolve().name) + (f" ({ctype})" if ctype else "")
     t0 = time.perf_counter()
-    info = animate(model, columns, out, args.fps, args.speed, args.exaggerate, title)
+    events = raw.get("events", [])
+    events = [e for e in events if isinstance(e, dict) and "time" in e and "tip_mass" in e] \
+        if isinstance(events, list) else []
+    info = animate(model, columns, out, args.fps, args.speed, args.exaggerate, title,
+                   events)
     print(f"{info.frames} frames ({info.duration_s:g} s of simulation at {info.fps:g} fps, "
           f"speed {info.speed:g}x) rendered in {time.perf_counter() - t0:.1f} s")
     print(f"animation written to {out}")

@@ -160,11 +160,18 @@ class ArmAnimation:
         Factor on the drawn modal amplitudes q (1: as simulated; 0: the rigid arm).
     title : str
         Shown above the arm.
+    events : sequence of dict
+        The run's payload changes (``time``, ``tip_mass``; the scenario's ``[[events]]``):
+        the tip's marker area follows the payload and each change is marked.
     """
 
     def __init__(self, model, columns: dict, fps: float = 25.0, speed: float = 1.0,
-                 exaggerate: float = 1.0, title: str = ""):
+                 exaggerate: float = 1.0, title: str = "", events=()):
         self.model = model
+        # payloads caught or released (the run's [[events]]: time, tip_mass): the tip's
+        # marker grows or shrinks with the payload, and each event is marked
+        self.events = sorted(({"time": float(e["time"]), "tip_mass": float(e["tip_mass"])}
+                              for e in events), key=lambda e: e["time"])
         self.fps = _in_range("--fps", fps, *FPS_RANGE, "frames per second")
         self.speed = _in_range("--speed", speed, *SPEED_RANGE, "simulated seconds per second")
         self.exaggerate = _in_range("--exaggerate", exaggerate, *EXAGGERATE_RANGE,
@@ -269,6 +276,8 @@ class ArmAnimation:
             ax.text(0.98, 0.02, ", ".join(note), transform=ax.transAxes, ha="right",
                     va="bottom", fontsize=7, color="0.35")
         model_txt = f"n = {m.n_modes}, model '{m.nonlinearity}', m_p = {m.params.tip_mass:g} kg"
+        if self.events:
+            model_txt += " at the start"
         fig.text(0.5, 0.985, self.title or "flexarm run", ha="center", va="top", fontsize=9)
         fig.text(0.5, 0.945, model_txt, ha="center", va="top", fontsize=7, color="0.3")
 
@@ -289,6 +298,9 @@ class ArmAnimation:
             lo, hi = (float(y.min()), float(y.max())) if y.size else (-1.0, 1.0)
             pad = 0.08 * (hi - lo) if hi > lo else max(1e-3, 0.1 * abs(hi))
             a.set_ylim(lo - pad, hi + pad)
+        for e in self.events:
+            for a in (ax_e, ax_u):
+                a.axvline(e["time"], color="C3", lw=0.8, ls=":", alpha=0.8)
 
         # the moving artists; animated=True keeps them out of the background
         arts = {}
@@ -305,6 +317,8 @@ class ArmAnimation:
         (arts["tip"],) = ax.plot([], [], "o", color="C3", ms=8, zorder=6)
         arts["time"] = ax.text(0.03, 0.97, "", transform=ax.transAxes, ha="left", va="top",
                                fontsize=9, family="monospace")
+        arts["payload"] = ax.text(0.03, 0.90, "", transform=ax.transAxes, ha="left",
+                                  va="top", fontsize=8, color="C3")
         (arts["err"],) = ax_e.plot([], [], color="C0", lw=0.9)
         (arts["tau"],) = ax_u.plot([], [], color="C2", lw=0.8)
         (arts["err_dot"],) = ax_e.plot([], [], "o", color="C0", ms=3)
@@ -327,6 +341,18 @@ class ArmAnimation:
         a["beam"].set_data(self.beam[i, :, 0], self.beam[i, :, 1])
         a["tip"].set_data([self.tip[i, 0]], [self.tip[i, 1]])
         a["time"].set_text(f"t = {self.times[i]:6.2f} s")
+        if self.events:
+            m0 = self.model.params.tip_mass
+            m, text = m0, ""
+            for e in self.events:
+                if self.times[i] >= e["time"]:
+                    verb = "caught" if e["tip_mass"] > m else "released"
+                    text = (f"{verb} {abs(e['tip_mass'] - m):g} kg at {e['time']:g} s: "
+                            f"m_p = {e['tip_mass']:g} kg")
+                    m = e["tip_mass"]
+            # the marker's area in proportion to the payload
+            a["tip"].set_markersize(8.0 * np.sqrt(m / m0) if m0 > 0 and m > 0 else 8.0)
+            a["payload"].set_text(text)
         j = int(self.i_rec[i]) - 1
         tj = self.t_rec[j]
         for name, y in (("err", self.err_deg), ("tau", self.tau)):
@@ -432,14 +458,14 @@ def _ffmpeg() -> str:
 
 
 def animate(model, columns: dict, path, fps: float = 25.0, speed: float = 1.0,
-            exaggerate: float = 1.0, title: str = "") -> AnimationInfo:
+            exaggerate: float = 1.0, title: str = "", events=()) -> AnimationInfo:
     """Draw a run and write it to ``path`` (.gif or .mp4); see :class:`ArmAnimation`."""
     fmt, fps, speed, _ = check_options(path, fps, speed, exaggerate)
     if "t" in columns and np.size(columns["t"]):
         t = np.asarray(columns["t"], float)  # refuse before drawing anything
         _check_frames(frame_count(t, fps, speed), fps, speed, float(t[-1] - t[0]), fmt)
     t0 = time.perf_counter()
-    anim = ArmAnimation(model, columns, fps, speed, exaggerate, title)
+    anim = ArmAnimation(model, columns, fps, speed, exaggerate, title, events)
     try:
         info = anim.save(path)
     finally:
