@@ -502,6 +502,13 @@ def rig_feedforward(model, task: RigTask, rules: RigRules = RigRules()):
                  rules.for_model(model))[:3]
 
 
+def rig_plan_path(model, task: RigTask, rules: RigRules = RigRules()):
+    """The planned hub path of a task on the controller's model: the one its feedforward
+    tabulates (cached with it)."""
+    return _plan(model.params, model.n_modes, model.nonlinearity, task,
+                 rules.without_compensation().for_model(model))[3]
+
+
 def _filters(sensors, rules, a):
     if sensors.ideal or rules.filters == "none":
         return None
