@@ -64,6 +64,19 @@ def test_the_payload_is_identified_within_one_percent_by_two_seconds(family, m):
     assert not ident.out_of_range
 
 
+def test_the_n2_family_identifies_the_payload_of_an_n4_plant(family):
+    """The issue's n = 4 check, its limit within a factor of 2: 0.16 kg on an n = 4 plant
+    within 2 % by t = 2 s against the n = 2 family (measured +0.21 %)."""
+    raw = load_toml(SCEN / "rig_sine.toml")
+    raw["simulation"]["duration"] = DURATION
+    raw.setdefault("arm", {})["tip_mass"] = 0.16
+    raw["model"]["n_modes"] = 4
+    raw["controller"].setdefault("model", {})["tip_mass"] = 0.2
+    res = build(resolve(raw, SCEN)).run()
+    est, _, _ = identify_payload(family, res.z, 0.2)
+    assert abs(est[-1] - 0.16) <= 0.02 * 0.16
+
+
 def test_a_payload_beyond_the_range_is_reported_not_extrapolated(family):
     """0.3 kg, beyond the design's 0.25: the estimate holds at the family's edge and the
     identifier says it is out of range."""
