@@ -233,8 +233,7 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         """The payload change of event i at sample k: the state after, the new plant's
         arrays (the drive's memory carried over) and dx/dt for the accelerometer."""
         e = events[i]
-        model_after, x_after, info = payload_change(plants[i].model, x, e.tip_mass,
-                                                    e.tip_inertia)
+        _, x_after, info = payload_change(plants[i].model, x, e.tip_mass, e.tip_inertia)
         new = plants[i + 1].arrays()
         new[0][pk.SP_MEM:pk.SP_SIZE] = arrays[0][pk.SP_MEM:pk.SP_SIZE]
         if dx_carry is not None:
