@@ -100,3 +100,52 @@ def test_bad_settings_are_refused_in_one_line(family):
         with pytest.raises(ConfigError) as err:
             call()
         assert "\n" not in str(err.value) and what in str(err.value)
+
+
+@pytest.fixture(scope="module")
+def identifying():
+    """rig_sine told to identify its payload, on a 0.21 kg plant, and its run."""
+    raw = load_toml(SCEN / "rig_sine.toml")
+    raw["simulation"]["duration"] = DURATION
+    raw.setdefault("arm", {})["tip_mass"] = 0.21
+    raw["controller"].setdefault("model", {})["tip_mass"] = 0.2
+    raw["controller"].setdefault("rig", {})["identify_payload"] = True
+    s = build(resolve(raw, SCEN))
+    return s, s.run()
+
+
+def test_the_compiled_identifier_is_the_readable_one(family, identifying):
+    """The identifier in the compiled block (controller.rig.identify_payload) follows
+    PayloadIdentifier operation for operation: the same estimate at every sample (to
+    1e-12 kg: numba's and numpy's arithmetic may round differently), recorded in the
+    time series and in the metrics; the issue's 1 % by 2 s."""
+    s, res = identifying
+    est, std, _ = identify_payload(family, res.z, 0.2)
+    ce, cs = s.controller.payload_history(res.z.shape[0])
+    assert np.abs(ce - est).max() <= 1e-12 and np.abs(cs - std).max() <= 1e-12
+    cols = res.columns()
+    assert cols["payload_estimate_kg"].shape == cols["t"].shape
+    m = s.metrics(res)
+    assert abs(m["payload_estimate_kg"] - 0.21) <= 0.01 * 0.21
+    assert m["payload_std_kg"] > 0 and m["payload_out_of_range"] is False
+    assert m["design"]["payload_identification"]["family_kg"][0] == pytest.approx(0.125)
+
+
+def test_step_from_python_gives_the_compiled_torques_and_estimates(identifying):
+    """The contract with other simulators: step() on the recorded measurements gives
+    every torque of the loop and the same payload estimate, bit for bit."""
+    s, res = identifying
+    ctrl = s.controller
+    est = ctrl.payload_estimate
+    ctrl.reset()
+    for k in range(res.z.shape[0]):
+        assert ctrl.step(k * 1e-3, res.z[k]) == res.tau[k]
+    assert ctrl.payload_estimate == est
+
+
+def test_identification_is_for_a_sine_task():
+    raw = load_toml(SCEN / "rig_rest_to_rest.toml")
+    raw["controller"].setdefault("rig", {})["identify_payload"] = True
+    with pytest.raises(ConfigError, match="controller.rig.identify_payload = true is for a "
+                       "sine task"):
+        build(resolve(raw, SCEN))

@@ -172,6 +172,8 @@ RIG_KEYS = {
     "settle_time": (_NUM, 0.5, 0.01, 10.0),
     # the motor-side friction the design is told a bound of (flexarm.control.friction)
     "friction_max": (_NUM, 0.0, 0.0, 1e3),
+    # identify the payload online (flexarm.control.payload; a sine task)
+    "identify_payload": (_BOOL, False, None, None),
     "plan": (_STR, "closed_loop", PLANS, None),
     "gear_min": (_NUM, 0.7, 0.0, 1.0),
     "gear_max": (_NUM, 1.5, 1.0, 1e3),
@@ -600,6 +602,11 @@ class Scenario:
         out["substeps"] = res.substeps
         if "events" in res.info:        # payloads caught or released (flexarm.arm.capture)
             out["events"] = [dict(e) for e in res.info["events"]]
+        if "payload" in res.info:       # the online estimate (flexarm.control.payload)
+            pay = res.info["payload"]
+            out["payload_estimate_kg"] = pay["final_kg"]
+            out["payload_std_kg"] = pay["final_std_kg"]
+            out["payload_out_of_range"] = pay["out_of_range"]
         if "controller_status" in res.info:    # a block controller's gate (control.faults)
             out["controller_status"] = dict(res.info["controller_status"])
         info = getattr(self.controller, "info", None)
@@ -684,7 +691,7 @@ def _rig(c, ref, duration, cmodel, sensor):
                      payload_models=r["payload_models"], t_join=r["t_join"] or None,
                      reference_state=r["reference_state"], settle_time=r["settle_time"],
                      gear_range=(r["gear_min"], r["gear_max"]),
-                     friction_max=r["friction_max"],
+                     friction_max=r["friction_max"], identify_payload=r["identify_payload"],
                      stiffness_curve=(None if r["stiffness_curve"] == "linear"
                                       else tuple(r["stiffness_curve"])))
     controller, _ = rig_controller(cmodel, sensor, task, rules, c["feedback"], r["plan"])

@@ -326,7 +326,14 @@ GP_FMAX, GP_FLAMBDA, GP_FOMEGA, GP_FP0, GP_FP0E = range(5, 10)
 # and their number (0: none), its first integral state and their number, the motor
 # encoder's channel (-1: none), the samples it must stand still, the sample time
 GP_D0, GP_DN, GP_Z0, GP_ZN, GP_MENC, GP_STILL_N, GP_TS, GP_FTRUST = range(10, 18)
-GP_SIZE = 18
+# online payload identification (flexarm.control.payload): the family's members (0: off),
+# the first member's payload and the members' spacing (kg), the strain gauge's and the
+# accelerometer's channels and their measurement errors, the forgetting factor, the
+# starting estimate and its variance, the torque table's first family column, and the
+# samples the estimate is logged for
+(GP_PAY_N, GP_PAY_LO, GP_PAY_DM, GP_PAY_CS, GP_PAY_CA, GP_PAY_SS, GP_PAY_SA, GP_PAY_LAM,
+ GP_PAY_M0, GP_PAY_P0, GP_PAY_COL, GP_PAY_LOG) = range(18, 30)
+GP_SIZE = 30
 # per-channel gate memory, gs[i, GS_*]
 (GS_LAST, GS_SAME, GS_MOTION, GS_REJ, GS_E, GS_ZREF, GS_SEEN, GS_ZACC, GS_ANCHOR,
  GS_ZACC2) = range(10)
@@ -340,7 +347,11 @@ ST_FHAT, ST_FTH, ST_FP = 9, 10, 13
 # the motor encoder's last reading and the samples it has stood still; the samples spent
 # stuck at rest
 ST_ZLAST, ST_STILL, ST_STUCK = 22, 23, 24
-ST_SIZE = 25
+# the payload identifier: its fit (kg, extrapolated past the family's ends), the fit's
+# variance, and its residuals' forgotten power and count; after ST_SIZE, with
+# GP_PAY_LOG > 0, its estimate and standard deviation per sample
+ST_PAY_M, ST_PAY_P, ST_PAY_R2, ST_PAY_NN = 25, 26, 27, 28
+ST_SIZE = 29
 STATE_OK, STATE_DEGRADED, STATE_STOPPED = 0, 1, 2
 (REASON_NONE, REASON_NONFINITE, REASON_RANGE, REASON_JUMP, REASON_STUCK, REASON_NO_ENCODER,
  REASON_TORQUE) = range(7)
@@ -382,10 +393,65 @@ def friction_update(t, s, y, gpar, st, lam):
 def friction_reset(gpar, st):
     """The friction estimator's start (flexarm.control.friction): the level and the
     disturbance's quadratures at zero, with their prior variances."""
-    st[ST_FHAT:ST_SIZE] = 0.0
+    st[ST_FHAT:ST_PAY_M] = 0.0
     if gpar[GP_FMAX] > 0.0:
         st[ST_FP] = gpar[GP_FP0]
         st[ST_FP + 4] = st[ST_FP + 8] = gpar[GP_FP0E]
+
+
+def payload_reset(gpar, st):
+    """The payload identifier's start (flexarm.control.payload): the controller's model's
+    payload, with its prior variance; an empty log."""
+    st[ST_PAY_M:] = 0.0
+    if gpar[GP_PAY_N] > 0.0:
+        st[ST_PAY_M] = gpar[GP_PAY_M0]
+        st[ST_PAY_P] = gpar[GP_PAY_P0]
+
+
+@njit(cache=True, inline="always")
+def payload_update(k, kz, work, zref, tff, gpar, st):
+    """One sample of the payload identifier (flexarm.control.payload.PayloadIdentifier,
+    which this follows operation for operation): the gated strain and accelerometer
+    readings against the family's predictions in the torque table's columns, a
+    one-parameter recursive least squares on the bracket of the current fit."""
+    n_f = int(gpar[GP_PAY_N])
+    lo = gpar[GP_PAY_LO]
+    dm = gpar[GP_PAY_DM]
+    col = int(gpar[GP_PAY_COL])
+    lam = gpar[GP_PAY_LAM]
+    m = st[ST_PAY_M]
+    P = st[ST_PAY_P]
+    r2 = st[ST_PAY_R2]
+    nn = st[ST_PAY_NN]
+    j = int(np.floor((m - lo) / dm))
+    j = min(max(j, 0), n_f - 2)
+    m_j = lo + j * dm
+    for c in range(2):
+        ch = int(gpar[GP_PAY_CS + c])
+        zc = work[ch] + zref[kz, ch]
+        if not np.isfinite(zc):
+            continue
+        z0 = tff[k, col + 2 * j + c]
+        S = (tff[k, col + 2 * (j + 1) + c] - z0) / dm
+        sig = gpar[GP_PAY_SS + c]
+        pred = z0 + (m - m_j) * S
+        h = S / sig
+        r = (zc - pred) / sig
+        K = P * h / (lam + h * h * P)
+        m += K * r
+        P = (P - K * h * P) / lam
+        e = r - h * K * r
+        r2 = lam * r2 + e * e
+        nn = lam * nn + 1.0
+    st[ST_PAY_M] = m
+    st[ST_PAY_P] = P
+    st[ST_PAY_R2] = r2
+    st[ST_PAY_NN] = nn
+    if k < gpar[GP_PAY_LOG]:
+        hi = lo + (n_f - 1) * dm
+        st[ST_SIZE + 2 * k] = min(max(m, lo), hi)
+        s2 = r2 / nn if nn > 0.0 else 1.0
+        st[ST_SIZE + 2 * k + 1] = np.sqrt(P * max(1.0, s2))
 
 
 @njit(cache=True, inline="always")
@@ -633,6 +699,9 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
         st[ST_STUCK] += 1.0
     for i in range(m):
         xc[i] = work[o_x + i]
+    if gpar[GP_PAY_N] > 0.0 and k < tff.shape[0] and kz == k:
+        # the plan's first pass only: the family's beams follow the plan from rest
+        payload_update(k, kz, work, zref, tff, gpar, st)
     return tau
 
 

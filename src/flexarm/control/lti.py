@@ -158,6 +158,9 @@ class LinearController(_Compiled):
             self._gpar = gpar
         else:
             self._gpar[:ck.GP_FMAX] = gpar[:ck.GP_FMAX]
+        n_log = int(self._gpar[ck.GP_PAY_LOG])
+        if n_log:                 # the payload identifier's log follows the status
+            self._st = np.zeros(ck.ST_SIZE + 2 * n_log)
         if past_end is not None:
             self.past_end = past_end
         self.reset()
@@ -175,6 +178,70 @@ class LinearController(_Compiled):
         g[ck.GP_FP0] = level_var
         g[ck.GP_FP0E] = disturbance_var
         self.reset()
+
+    def configure_payload(self, family, m0: float, std0: float, memory: float) -> None:
+        """Online payload identification (:mod:`flexarm.control.payload`) in the
+        compiled block: the family's predictions go into the torque table's columns
+        after the first two, one row per sample (the family must cover the table and
+        have uniformly spaced members), the estimate is logged per sample."""
+        m = np.asarray(family.masses, float)
+        dm = (m[-1] - m[0]) / (m.size - 1)
+        if not np.allclose(np.diff(m), dm, rtol=1e-9, atol=0.0):
+            raise ConfigError("payload identification in the compiled block needs a family "
+                              "of uniformly spaced payloads")
+        n = self._tff.shape[0]
+        if family.z.shape[1] < n:
+            raise ConfigError(f"payload family covers {family.z.shape[1]} samples; the "
+                              f"controller's tables have {n}")
+        cols = family.z[:, :n, :].transpose(1, 0, 2).reshape(n, 2 * m.size)
+        self._tff = np.ascontiguousarray(np.column_stack([self._tff[:, :2], cols]))
+        g = self._gpar
+        g[ck.GP_PAY_N] = m.size
+        g[ck.GP_PAY_LO], g[ck.GP_PAY_DM] = m[0], dm
+        g[ck.GP_PAY_CS], g[ck.GP_PAY_CA] = family.channels
+        g[ck.GP_PAY_SS], g[ck.GP_PAY_SA] = family.sigma
+        g[ck.GP_PAY_LAM] = float(np.exp(-self.sample_time / memory)) if memory > 0 else 1.0
+        g[ck.GP_PAY_M0], g[ck.GP_PAY_P0] = m0, std0**2
+        g[ck.GP_PAY_COL] = 2
+        g[ck.GP_PAY_LOG] = n
+        self._payload_range = family.design_range or (float(m[0]), float(m[-1]))
+        self._st = np.zeros(ck.ST_SIZE + 2 * n)
+        self.reset()
+
+    @property
+    def identifies_payload(self) -> bool:
+        return bool(self._gpar[ck.GP_PAY_N] > 0)
+
+    @property
+    def payload_estimate(self) -> float:
+        """The payload identifier's estimate now (kg), inside its family's range."""
+        g = self._gpar
+        hi = g[ck.GP_PAY_LO] + (g[ck.GP_PAY_N] - 1) * g[ck.GP_PAY_DM]
+        return float(min(max(self._st[ck.ST_PAY_M], g[ck.GP_PAY_LO]), hi))
+
+    @property
+    def payload_std(self) -> float:
+        """Its standard deviation (kg), the fit's covariance scaled by its residuals."""
+        st = self._st
+        s2 = st[ck.ST_PAY_R2] / st[ck.ST_PAY_NN] if st[ck.ST_PAY_NN] > 0 else 1.0
+        return float(np.sqrt(st[ck.ST_PAY_P] * max(1.0, s2)))
+
+    @property
+    def payload_out_of_range(self) -> bool:
+        """Whether the fit places the payload outside the design's range (by 1 % of its
+        span and three standard deviations)."""
+        lo, hi = self._payload_range
+        tol = max(0.01 * (hi - lo), 3.0 * self.payload_std)
+        m = self._st[ck.ST_PAY_M]
+        return bool(m < lo - tol or m > hi + tol)
+
+    def payload_history(self, n_samples: int):
+        """(estimate, std) per sample (kg) of the first ``n_samples`` samples since the
+        reset; past the table the last value holds."""
+        n_log = int(self._gpar[ck.GP_PAY_LOG])
+        log = self._st[ck.ST_SIZE:ck.ST_SIZE + 2 * n_log].reshape(n_log, 2)
+        k = np.minimum(np.arange(n_samples), n_log - 1)
+        return log[k, 0].copy(), log[k, 1].copy()
 
     def configure_stuck(self, disturbance_states: tuple, integral_states: tuple,
                         motor_channel: int, still_samples: int,
@@ -274,6 +341,7 @@ class LinearController(_Compiled):
             self._gs[:] = 0.0
             self._st[:] = 0.0
             ck.friction_reset(self._gpar, self._st)
+            ck.payload_reset(self._gpar, self._st)
             if self.law is not None:
                 self.law.reset()
                 self._cs[:] = self.law._cs

@@ -31,6 +31,11 @@ measurement error,
 errors.  The estimate is kept inside the family's range; one that would leave it is
 reported (:attr:`PayloadIdentifier.out_of_range`), not extrapolated.
 
+**In the rig controller** (``RigRules.identify_payload``): the family goes into the
+torque table's columns, and the compiled block runs this estimator operation for
+operation (:func:`flexarm.control.kernel.payload_update`), in flexarm's loop and in
+``step(t, z)``.
+
 **What it assumes.**  The payload has been there since the plan started from rest, and
 the hub follows the plan.  A payload that changes during the run (a capture,
 :mod:`flexarm.arm.capture`) leaves the family's beams, which all started from rest with
@@ -51,6 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arm import outputs
 from ..errors import ConfigError
 from . import feedforward as ff
 
@@ -109,6 +115,24 @@ def _channels(sensors):
     return idx, sigma
 
 
+def _tip_accelerations(model, x, ddth, ddq):
+    """The accelerometer's reading along a planned trajectory (rows of x, with the hub's
+    and the modes' accelerations): ``Link.tip_normal_acceleration`` on all rows at once
+    for the elastica, row by row otherwise."""
+    nd = model.n_modes + 2
+    q, dth, dq = x[:, 2:nd], x[:, nd + 1], x[:, nd + 2:]
+    link = model.link
+    if model.nonlinearity != "elastica":
+        return np.array([link.tip_normal_acceleration(q[i], dth[i], dq[i], ddth[i], ddq[i])
+                         for i in range(x.shape[0])])
+    Q = link.quadrature
+    d = q @ Q.slopes.T - (q @ model.modes.tip_slope)[:, None]
+    om = dth[:, None] + dq @ Q.slopes.T
+    dom = ddth[:, None] + ddq @ Q.slopes.T
+    lin = model.params.length * ddth + ddq @ model.modes.tip
+    return lin + (dom * (np.cos(d) - 1.0) - om * om * np.sin(d)) @ Q.w
+
+
 def payload_family(model, path, duration: float, sample_time: float, sensors,
                    masses=None, payload_range=None) -> PayloadFamily:
     """The family of predictions (module docstring) of the beam sensors along the hub
@@ -140,10 +164,9 @@ def payload_family(model, path, duration: float, sample_time: float, sensors,
         x[:, 1], x[:, nd + 1] = run.hub[0, k], run.hub[1, k]
         x[:, 0] = mm.params.gear_ratio * x[:, 1]
         x[:, 2:nd], x[:, nd + 2:] = run.z[k, :n], run.z[k, n:]
-        for i in range(n_samples):
-            acc = np.concatenate([[0.0, run.hub[2, k[i]]], run.ddq[k[i]]])
-            y = sensors.exact(mm, x[i], acc=acc)
-            z[j, i] = y[idx[0]], y[idx[1]]
+        strain_at = sensors.channels[idx[0]].position
+        z[j, :, 0] = outputs.surface_strain(mm, x, strain_at)
+        z[j, :, 1] = _tip_accelerations(mm, x, run.hub[2, k], run.ddq[k])
     floor = 1e-6 * np.abs(z).max(axis=(0, 1))
     rng = None if payload_range is None else (float(payload_range[0]),
                                               float(payload_range[1]))
@@ -176,6 +199,9 @@ class PayloadIdentifier:
         self.std0 = 0.25 * (hi - lo) if std0 is None else float(std0)
         dt = float(family.t[1] - family.t[0])
         self.lam = math.exp(-dt / memory) if memory > 0 else 1.0
+        m = np.asarray(family.masses, float)
+        dm = (m[-1] - m[0]) / (m.size - 1)
+        self._dm = dm if np.allclose(np.diff(m), dm, rtol=1e-9, atol=0.0) else None
         self.reset()
 
     def reset(self) -> None:
@@ -215,13 +241,19 @@ class PayloadIdentifier:
         if k >= f.t.size:
             return self.estimate
         m = f.masses
-        # the bracket around the fit's value; past an end, the end's (extrapolated)
-        j = int(np.clip(np.searchsorted(m, self._m) - 1, 0, m.size - 2))
+        # the bracket around the fit's value; past an end, the end's (extrapolated).  On
+        # uniform members, by the spacing, as the compiled block finds it
+        if self._dm is not None:
+            j = min(max(int(math.floor((self._m - m[0]) / self._dm)), 0), m.size - 2)
+            m_j, dm = m[0] + j * self._dm, self._dm
+        else:
+            j = int(np.clip(np.searchsorted(m, self._m) - 1, 0, m.size - 2))
+            m_j, dm = m[j], m[j + 1] - m[j]
         for c, zc in ((0, strain), (1, accel)):
             if not math.isfinite(zc):
                 continue           # a lost sample teaches nothing
-            S = (f.z[j + 1, k, c] - f.z[j, k, c]) / (m[j + 1] - m[j])
-            pred = f.z[j, k, c] + (self._m - m[j]) * S
+            S = (f.z[j + 1, k, c] - f.z[j, k, c]) / dm
+            pred = f.z[j, k, c] + (self._m - m_j) * S
             h = S / f.sigma[c]
             r = (zc - pred) / f.sigma[c]
             K = self.P * h / (self.lam + h * h * self.P)

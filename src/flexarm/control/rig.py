@@ -82,7 +82,7 @@ from ..arm import ArmModel
 from ..arm import kernel as pk
 from ..arm.drive import Drive
 from ..errors import ConfigError, DesignError
-from . import analysis
+from . import analysis, payload
 from . import feedforward as ff
 from . import transition as tr
 from .design import RIG_TORQUE_LIMIT, design_flexible
@@ -243,7 +243,10 @@ class RigRules:
     the compensation is told (N m, :mod:`flexarm.control.friction`);
     ``stiffness_curve``: the drive's nominal three-segment curve (K1, K2, K3, T1, T2; N m/rad
     and N m at the joint, the catalogue's) whose twist the feedforward follows, None for
-    the model's linear spring (the linear loop is designed on the model's K either way).
+    the model's linear spring (the linear loop is designed on the model's K either way);
+    ``identify_payload``: identify the payload online from the strain gauge and the
+    accelerometer (:mod:`flexarm.control.payload`; a sine task; the estimate is recorded,
+    nothing adapts to it yet).
     """
 
     sample_time: float = 1e-3
@@ -268,6 +271,7 @@ class RigRules:
     gear_range: tuple = (0.7, 1.5)
     friction_max: float = 0.0
     stiffness_curve: tuple | None = None
+    identify_payload: bool = False
 
     def __post_init__(self):
         if self.stiffness_curve is not None:
@@ -329,10 +333,10 @@ class RigRules:
         return Drive(stiffness_curve="three_segment", K1=K1, K2=K2, K3=K3, T1=T1, T2=T2)
 
     def without_compensation(self) -> RigRules:
-        """These rules with the friction compensation off: what the design (its plan, its
-        estimator, its regulator) and its caches depend on; the compensation is set on
-        the finished controller (:func:`design_rig`)."""
-        return replace(self, friction_max=0.0)
+        """These rules with the friction compensation and the payload identification
+        off: what the design (its plan, its estimator, its regulator) and its caches
+        depend on; both are set on the finished controller (:func:`design_rig`)."""
+        return replace(self, friction_max=0.0, identify_payload=False)
 
     def for_model(self, model) -> RigRules:
         """These rules with every range that depends on the arm resolved against the
@@ -1010,7 +1014,30 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
                                  TORQUE_NOISE * rules.friction_max)
             fs = {**fs, "stuck_still_samples": STILL_SAMPLES, "rest_speed_rad_per_s": v_rest}
         info["friction_compensation"] = ctrl.info["friction_compensation"] = fs
+    if rules.identify_payload:
+        info["payload_identification"] = ctrl.info["payload_identification"] = \
+            _identify_payload(ctrl, model, sensors, task, rules)
     return ctrl, dict(info)
+
+
+def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
+    """Online payload identification in the finished controller
+    (:mod:`flexarm.control.payload`): the family along its own plan, over its tables."""
+    if task.kind != "sine":
+        raise ConfigError("controller.rig.identify_payload = true is for a sine task "
+                          f"(reference.type = 'sine'; given a {task.kind.replace('_', '-')}): "
+                          "the family's beams follow the sine's plan from rest")
+    r = rules.for_model(model)
+    n = ctrl._tff.shape[0]
+    fam = payload.payload_family(model, rig_plan_path(model, task, r), (n - 1) * r.sample_time,
+                                 r.sample_time, sensors, payload_range=r.payload_range)
+    lo, hi = float(fam.masses[0]), float(fam.masses[-1])
+    std0 = 0.25 * (hi - lo)
+    ctrl.configure_payload(fam, float(model.params.tip_mass), std0, payload.MEMORY)
+    return {"family_kg": [float(v) for v in fam.masses],
+            "design_range_kg": [float(v) for v in fam.design_range],
+            "memory_s": payload.MEMORY, "start_kg": float(model.params.tip_mass),
+            "start_std_kg": std0, "channel_errors": [float(v) for v in fam.sigma]}
 
 
 def _gate(ctrl, sensors, task, rules, z_ref, kf):

@@ -291,6 +291,14 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     info = {"x_final": x_last}
     if events:
         info["events"] = event_log
+    if getattr(controller, "identifies_payload", False):
+        # the controller's online payload estimate at each record: its latest sample's
+        est, std = controller.payload_history(n_samples)
+        k = np.minimum((out_t[:nrec] / Ts + 1e-9).astype(int), n_samples - 1)
+        info["payload"] = {"estimate_kg": est[k], "std_kg": std[k],
+                           "final_kg": controller.payload_estimate,
+                           "final_std_kg": controller.payload_std,
+                           "out_of_range": controller.payload_out_of_range}
     if status == STATUS_OK:
         message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
                    f"{n_sub} {integrator.name} substeps each")

@@ -93,4 +93,7 @@ class SimulationResult:
         if self.has_reference:
             cols["theta_ref"] = self.ref[:, 0]
             cols["error"] = self.error
+        if "payload" in self.info:   # an online payload estimate (flexarm.control.payload)
+            cols["payload_estimate_kg"] = self.info["payload"]["estimate_kg"]
+            cols["payload_std_kg"] = self.info["payload"]["std_kg"]
         return cols
