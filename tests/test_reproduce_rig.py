@@ -120,3 +120,27 @@ def test_drive_section_compensation_meets_the_sine_target(quick_reproduce):
     report = (out / "report.md").read_text()
     assert "## 7. The paper's task on a real harmonic drive" in report
     assert (out / "drive_sine_error.png").stat().st_size > 0
+
+
+PAYLOAD_KEYS = ("payload.sine.max_abs_error_deg", "payload.sine.tip_vibration_mm",
+                "payload.capture.max_abs_error_deg")
+
+
+@pytest.mark.parametrize("key", PAYLOAD_KEYS)
+def test_payload_keys_exist_and_are_finite(quick_reproduce, key):
+    """Section 8's keys (issue 23): the nominal design on other payloads and through a
+    capture; finite (nothing adapts yet, so they are a baseline, not the targets)."""
+    _, m = quick_reproduce
+    v = _get(m, key)
+    assert isinstance(v, float) and math.isfinite(v), (key, v)
+
+
+def test_payload_section_identifies_within_one_percent(quick_reproduce):
+    """The estimate at 2 s within 1 % of every plant's payload (issue 23's target), none
+    out of range; the report has the section, its table and its figure."""
+    out, m = quick_reproduce
+    assert m["payload"]["sine"]["max_estimate_error_at_2s_pct"] <= 1.0
+    assert not any(r["out_of_range"] for r in m["payload"]["table"])
+    report = (out / "report.md").read_text()
+    assert "## 8. The payload the arm is handed" in report and "| 0.15 |" in report
+    assert (out / "payload_estimate.png").stat().st_size > 1000

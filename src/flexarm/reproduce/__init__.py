@@ -11,6 +11,8 @@ per section of the report:
 * :mod:`.rig`: 6, the paper's task on the rig (its sensors, estimator and feedforward);
 * :mod:`.drive`: 7, the same on a real harmonic drive (friction, hysteresis, stiffness,
   lost motion), with and without the friction compensation;
+* :mod:`.payload`: 8, the payload identified online on other payloads and through a
+  capture;
 * :mod:`.animation`: the animations of the best runs.
 """
 
@@ -26,6 +28,7 @@ from .common import ANIMATION_FPS, PAPER, fmt
 from .drive import drive_section
 from .flexible import flexible_section, retuned_section
 from .lqr import lqr_section
+from .payload import payload_section
 from .rest_to_rest import rest_to_rest_section
 from .rig import rig_section
 from .rigid import modes_section, rigid_section
@@ -54,6 +57,7 @@ def reproduce(out: Path, quick: bool = False) -> dict:
     rest_to_rest_section(out, lines, metrics, settings, d, runs)
     rig_section(out, dur, lines, metrics, settings, runs, d)
     drive_section(out, dur, lines, metrics, settings, quick)
+    payload_section(out, lines, metrics, settings, quick)
     animation_section(out, lines, metrics, runs, ANIMATION_FPS[1 if quick else 0])
     metrics["elapsed_s"] = time.perf_counter() - t0
     write_json(out / "metrics.json", metrics)
