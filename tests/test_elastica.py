@@ -69,8 +69,9 @@ def test_kernel_kinds_are_the_links():
 
 
 # --- kernel vs reference ------------------------------------------------------------------
-# n = 3 and 6 are ~20 s each on Table I (the reference's quadrature): make test-long
-@pytest.mark.parametrize("n", [1, 2, pytest.param(3, marks=pytest.mark.long), 4,
+# n = 3, 4 and 6 are ~20 s each on Table I (the reference's quadrature): make test-long
+@pytest.mark.parametrize("n", [1, 2, pytest.param(3, marks=pytest.mark.long),
+                               pytest.param(4, marks=pytest.mark.long),
                                pytest.param(6, marks=pytest.mark.long)])
 @pytest.mark.parametrize("params", [P, DAMPED], ids=["table1", "damped"])
 def test_kernel_matches_reference(n, params):

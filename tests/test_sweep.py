@@ -200,6 +200,7 @@ def test_redesign_designs_the_controller_on_each_points_arm(tmp_path):
         plan_sweep(s, vary, redesign="yes")
 
 
+@pytest.mark.long      # ~50 s: three designs and two sweeps (make test-long; CI runs it)
 def test_redesign_runs_each_point_on_its_own_design(scenarios, tmp_path, capsys):
     s = scenarios / "fsmc.toml"
     vary = "arm.tip_mass=0.1:0.3:3"
