@@ -229,8 +229,9 @@ class PayloadIdentifier:
     @property
     def std(self) -> float:
         """The estimate's standard deviation, kg: the fit's covariance scaled by the
-        residuals' own mean square where that exceeds the sensors' errors (the family's
-        interpolation and the loop's tracking error are errors too)."""
+        residuals' own mean square where that exceeds the sensors' errors.  A statistical
+        error: the systematic one (the members' interpolation, the loop's tracking) is
+        larger, 3.1e-4 kg against a reported 2.8e-5 at 0.16 kg and 2 s (docs/rig.md)."""
         s2 = self._r2 / self._n if self._n > 0 else 1.0
         return math.sqrt(self.P * max(1.0, s2))
 
