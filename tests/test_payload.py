@@ -149,3 +149,16 @@ def test_identification_is_for_a_sine_task():
     with pytest.raises(ConfigError, match="controller.rig.identify_payload = true is for a "
                        "sine task"):
         build(resolve(raw, SCEN))
+
+
+def test_the_readme_example_runs():
+    """README, "Python API": the payload identified, then caught, exactly as printed
+    there; the estimate at 2 s within 1 % of 0.24 kg, the event a capture."""
+    text = (SCEN.parent / "README.md").read_text()
+    block = text.split("A payload the controller is not told")[1].split("```python")[1]
+    env = {"fa": fa}
+    exec(compile(block.split("```")[0], "README.md", "exec"), env)
+    res = env["res"]
+    est = res.info["payload"]["estimate_kg"][res.t <= 2.0][-1]
+    assert abs(est - 0.24) <= 0.01 * 0.24
+    assert res.info["events"][0]["kind"] == "capture"

@@ -37,7 +37,8 @@ operation (:func:`flexarm.control.kernel.payload_update`), in flexarm's loop and
 ``step(t, z)``.
 
 **What it assumes.**  The payload has been there since the plan started from rest, and
-the hub follows the plan.  A payload that changes during the run (a capture,
+the hub follows the plan: the servo holds it so over the range, the LQG does not (at
+0.24 kg its hub error left the estimate 4 % off; docs/rig.md).  A payload that changes during the run (a capture,
 :mod:`flexarm.arm.capture`) leaves the family's beams, which all started from rest with
 their own payload.  Detecting that and restarting the family from the beam's state is
 the next step.
