@@ -38,10 +38,10 @@ operation (:func:`flexarm.control.kernel.payload_update`), in flexarm's loop and
 
 **What it assumes.**  The payload has been there since the plan started from rest, and
 the hub follows the plan: the servo holds it so over the range, the LQG does not (at
-0.24 kg its hub error left the estimate 4 % off; docs/rig.md).  A payload that changes during the run (a capture,
-:mod:`flexarm.arm.capture`) leaves the family's beams, which all started from rest with
-their own payload.  Detecting that and restarting the family from the beam's state is
-the next step.
+0.24 kg its hub error left the estimate 4 % off; docs/rig.md).  A payload that changes
+during the run (a capture, :mod:`flexarm.arm.capture`) leaves the family's beams, which
+all started from rest with their own payload.  Detecting that and restarting the family
+from the beam's state is the next step.
 
 **Measured** (`rig_sine`, n = 2, elastica, the rig's sensors at their defaults, E(t)
 on; the controller's model 0.2 kg): the plant's payload from the first second within
