@@ -1,5 +1,7 @@
 """Errors that flexarm reports to a user as one line, without a traceback."""
 
+import math
+
 
 class FlexarmError(Exception):
     """Base class of the errors the command line turns into a one-line message."""
@@ -24,3 +26,12 @@ class SimulationDiverged(FlexarmError, RuntimeError):
         super().__init__(message)
         self.t = t
         self.state = state
+
+
+def nonnegative(key: str, value) -> float:
+    """``value`` as a float, or the one-line ConfigError naming ``key`` when it is not a
+    finite number >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not math.isfinite(value) or value < 0:
+        raise ConfigError(f"{key} = {value!r} is out of range: must be a finite number >= 0")
+    return float(value)

@@ -320,9 +320,8 @@ def _stiffness_curve(value, drive: dict):
     the feedforward inverts; ``"drive"`` (the default) is the plant's [drive] curve, the
     catalogue's, where it has one: nominal data, like the model's K."""
     if value == "drive":
-        if drive.get("stiffness_curve") != "three_segment":
-            return "linear"
-        return [float(drive[k]) for k in ("K1", "K2", "K3", "T1", "T2")]
+        curve = Drive(**drive).nominal_curve
+        return "linear" if curve is None else list(curve)
     if value == "linear":
         return "linear"
     if isinstance(value, list):

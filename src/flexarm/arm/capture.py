@@ -11,8 +11,8 @@ modal mass changes, from the identity to
 :math:`I + \Delta m\,\phi(L)\phi(L)^T + \Delta J\,\phi'(L)\phi'(L)^T`.  So the state, the
 records and every output (tip deflection, strain, positions) mean the same before and
 after, and no projection between bases is needed.  On Table I at n = 2 the basis of
-0.2 kg gives the first two chain frequencies of a 0.15-0.4 kg payload within 1e-5 of its
-own modes' (``tests/test_capture.py``).  Only ``"elastica"`` takes another payload's
+0.2 kg gives the first two chain frequencies of a 0.15-0.4 kg payload within 2e-6 and
+7.5e-5 of its own modes' (``tests/test_capture.py``).  Only ``"elastica"`` takes another payload's
 basis: the other links' equations assume the identity modal mass.
 
 **The contact law.**
@@ -41,10 +41,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, nonnegative
 from .model import ArmModel
 
-__all__ = ["PayloadChange", "payload_change", "after_change"]
+__all__ = ["PayloadChange", "payload_change", "after_change", "impact"]
 
 
 @dataclass(frozen=True)
@@ -60,13 +60,8 @@ class PayloadChange:
     def __post_init__(self):
         for key in ("time", "tip_mass", "tip_inertia"):
             v = getattr(self, key)
-            if key == "tip_inertia" and v is None:
-                continue
-            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) \
-                    or v < 0:
-                raise ConfigError(f"events.{key} = {v!r} is out of range: must be a finite "
-                                  "number >= 0")
-            object.__setattr__(self, key, float(v))
+            if v is not None or key != "tip_inertia":
+                object.__setattr__(self, key, nonnegative(f"events.{key}", v))
 
     def describe(self) -> dict:
         d = {"time": self.time, "tip_mass": self.tip_mass}
@@ -96,23 +91,23 @@ def after_change(model: ArmModel, tip_mass: float,
     return ArmModel(params, model.n_modes, model.nonlinearity, modes=modes)
 
 
-def payload_change(model: ArmModel, x, tip_mass: float, tip_inertia: float | None = None):
-    """(model after, state after, info) of a payload change at the state ``x`` (module
-    docstring).  ``info``: ``kind`` ("capture", "release" or "none"), the kinetic energy
-    before and after (J) and the link's angular momentum about the axis before and after
-    (N m s; a capture's includes the caught object)."""
+def impact(before: ArmModel, after: ArmModel, x):
+    """(state after, info) of the contact law (module docstring) at the state ``x``, the
+    payload changing from ``before``'s to ``after``'s (:func:`after_change`).  ``info``:
+    ``kind`` ("capture", "release" or "none"), the payloads, the kinetic energy before
+    and after (J) and the link's angular momentum about the axis before and after (N m s;
+    a capture's includes the caught object)."""
     x = np.asarray(x, float)
-    after = after_change(model, tip_mass, tip_inertia)
-    p0, p1 = model.params, after.params
-    dm, dJ = p1.tip_mass - p0.tip_mass, p1.tip_inertia - p0.tip_inertia
-    nd = model.n_modes + 2
+    p0, p1 = before.params, after.params
+    nd = before.n_modes + 2
     v0 = x[nd:]
-    M0, M1 = model.mass_matrix(x), after.mass_matrix(x)
-    if dm > 0 or dJ > 0:
+    M0, M1 = before.mass_matrix(x), after.mass_matrix(x)
+    if p1.tip_mass > p0.tip_mass or p1.tip_inertia > p0.tip_inertia:
         kind = "capture"
         v1 = np.linalg.solve(M1, M0 @ v0)
     else:
-        kind = "release" if (dm < 0 or dJ < 0) else "none"
+        same = (p1.tip_mass, p1.tip_inertia) == (p0.tip_mass, p0.tip_inertia)
+        kind = "none" if same else "release"
         v1 = v0.copy()
     out = x.copy()
     out[nd:] = v1
@@ -121,4 +116,11 @@ def payload_change(model: ArmModel, x, tip_mass: float, tip_inertia: float | Non
             "kinetic_energy_J": [float(0.5 * v0 @ M0 @ v0), float(0.5 * v1 @ M1 @ v1)],
             # the momentum of theta_J: the link's (and object's) angular momentum
             "angular_momentum_Nms": [float((M0 @ v0)[1]), float((M1 @ v1)[1])]}
-    return after, out, info
+    return out, info
+
+
+def payload_change(model: ArmModel, x, tip_mass: float, tip_inertia: float | None = None):
+    """(model after, state after, info) of a payload change at the state ``x``: the
+    model of :func:`after_change` and the contact law of :func:`impact`."""
+    after = after_change(model, tip_mass, tip_inertia)
+    return (after, *impact(model, after, x))

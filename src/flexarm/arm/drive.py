@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, nonnegative
 from .friction import LuGre, max_tangent
 
 #: the drive's memory in the compiled kernel: the three bristles, their velocities at the
@@ -158,11 +158,7 @@ class Drive:
             v = getattr(self, key)
             if v is None and key in _RULED:
                 continue
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
-                    or v < 0:
-                raise ConfigError(f"drive.{key} = {v!r} is out of range: must be a finite "
-                                  "number >= 0")
-            object.__setattr__(self, key, float(v))
+            object.__setattr__(self, key, nonnegative(f"drive.{key}", v))
         for side in ("", "joint_"):
             fc = getattr(self, side + "coulomb_friction")
             fs = getattr(self, side + "static_friction")
@@ -342,6 +338,14 @@ class Drive:
         if a > 0:
             s = np.where(s <= 0.5 * a, np.sqrt(2.0 * a * s), s + 0.5 * a)
         return np.sign(T) * s
+
+    @property
+    def nominal_curve(self) -> tuple | None:
+        """(K1, K2, K3, T1, T2) of a three-segment curve, None for the linear spring: what
+        a rig design is told of the drive (``RigRules.stiffness_curve``)."""
+        if self.stiffness_curve == "linear":
+            return None
+        return (self.K1, self.K2, self.K3, self.T1, self.T2)
 
     def curve_only(self) -> Drive:
         """The drive's stiffness curve alone (friction, hysteresis, lost motion and the

@@ -408,6 +408,21 @@ def payload_reset(gpar, st):
         st[ST_PAY_P] = gpar[GP_PAY_P0]
 
 
+@njit(cache=True)
+def payload_std(P, r2, nn):
+    """The payload fit's standard deviation (kg): its variance P scaled by the residuals'
+    mean square r2 / nn where that exceeds the sensors' errors (1)."""
+    s2 = r2 / nn if nn > 0.0 else 1.0
+    return np.sqrt(P * max(1.0, s2))
+
+
+def payload_outside(m, lo, hi, std):
+    """Whether a payload fit m lies outside the design's range [lo, hi] by more than 1 %
+    of its span and three standard deviations (flexarm.control.payload)."""
+    tol = max(0.01 * (hi - lo), 3.0 * std)
+    return bool(m < lo - tol or m > hi + tol)
+
+
 @njit(cache=True, inline="always")
 def payload_update(k, kz, work, zref, tff, gpar, st):
     """One sample of the payload identifier (flexarm.control.payload.PayloadIdentifier,
@@ -450,8 +465,7 @@ def payload_update(k, kz, work, zref, tff, gpar, st):
     if k < gpar[GP_PAY_LOG]:
         hi = lo + (n_f - 1) * dm
         st[ST_SIZE + 2 * k] = min(max(m, lo), hi)
-        s2 = r2 / nn if nn > 0.0 else 1.0
-        st[ST_SIZE + 2 * k + 1] = np.sqrt(P * max(1.0, s2))
+        st[ST_SIZE + 2 * k + 1] = payload_std(P, r2, nn)
 
 
 @njit(cache=True, inline="always")

@@ -182,13 +182,9 @@ class LinearController(_Compiled):
     def configure_payload(self, family, m0: float, std0: float, memory: float) -> None:
         """Online payload identification (:mod:`flexarm.control.payload`) in the
         compiled block: the family's predictions go into the torque table's columns
-        after the first two, one row per sample (the family must cover the table and
-        have uniformly spaced members), the estimate is logged per sample."""
+        after the first two, one row per sample (the family must cover the table), the
+        estimate is logged per sample."""
         m = np.asarray(family.masses, float)
-        dm = (m[-1] - m[0]) / (m.size - 1)
-        if not np.allclose(np.diff(m), dm, rtol=1e-9, atol=0.0):
-            raise ConfigError("payload identification in the compiled block needs a family "
-                              "of uniformly spaced payloads")
         n = self._tff.shape[0]
         if family.z.shape[1] < n:
             raise ConfigError(f"payload family covers {family.z.shape[1]} samples; the "
@@ -197,7 +193,7 @@ class LinearController(_Compiled):
         self._tff = np.ascontiguousarray(np.column_stack([self._tff[:, :2], cols]))
         g = self._gpar
         g[ck.GP_PAY_N] = m.size
-        g[ck.GP_PAY_LO], g[ck.GP_PAY_DM] = m[0], dm
+        g[ck.GP_PAY_LO], g[ck.GP_PAY_DM] = m[0], family.spacing
         g[ck.GP_PAY_CS], g[ck.GP_PAY_CA] = family.channels
         g[ck.GP_PAY_SS], g[ck.GP_PAY_SA] = family.sigma
         g[ck.GP_PAY_LAM] = float(np.exp(-self.sample_time / memory)) if memory > 0 else 1.0
@@ -223,17 +219,14 @@ class LinearController(_Compiled):
     def payload_std(self) -> float:
         """Its standard deviation (kg), the fit's covariance scaled by its residuals."""
         st = self._st
-        s2 = st[ck.ST_PAY_R2] / st[ck.ST_PAY_NN] if st[ck.ST_PAY_NN] > 0 else 1.0
-        return float(np.sqrt(st[ck.ST_PAY_P] * max(1.0, s2)))
+        return float(ck.payload_std(st[ck.ST_PAY_P], st[ck.ST_PAY_R2], st[ck.ST_PAY_NN]))
 
     @property
     def payload_out_of_range(self) -> bool:
         """Whether the fit places the payload outside the design's range (by 1 % of its
         span and three standard deviations)."""
-        lo, hi = self._payload_range
-        tol = max(0.01 * (hi - lo), 3.0 * self.payload_std)
-        m = self._st[ck.ST_PAY_M]
-        return bool(m < lo - tol or m > hi + tol)
+        return ck.payload_outside(self._st[ck.ST_PAY_M], *self._payload_range,
+                                  self.payload_std)
 
     def payload_history(self, n_samples: int):
         """(estimate, std) per sample (kg) of the first ``n_samples`` samples since the

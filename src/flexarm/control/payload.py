@@ -60,6 +60,7 @@ import numpy as np
 from ..arm import outputs
 from ..errors import ConfigError
 from . import feedforward as ff
+from .kernel import payload_outside, payload_std
 
 __all__ = ["PayloadFamily", "payload_family", "PayloadIdentifier", "identify_payload",
            "FAMILY_SIZE", "MEMORY"]
@@ -95,12 +96,20 @@ class PayloadFamily:
 
     def __post_init__(self):
         m = np.asarray(self.masses, float)
-        if m.ndim != 1 or m.size < 2 or not np.all(np.diff(m) > 0):
-            raise ConfigError("payload family: the masses must be at least two, increasing "
-                              f"(given {list(m)})")
+        if m.ndim != 1 or m.size < 2 or not np.all(np.diff(m) > 0) \
+                or not np.allclose(np.diff(m), self.spacing, rtol=1e-9, atol=0.0):
+            raise ConfigError("payload family: the masses must be at least two, increasing, "
+                              f"uniformly spaced (given {list(m)})")
         if self.z.shape != (m.size, np.size(self.t), 2):
             raise ConfigError(f"payload family: the predictions have shape {self.z.shape}, "
                               f"expected ({m.size}, {np.size(self.t)}, 2)")
+
+
+    @property
+    def spacing(self) -> float:
+        """The members' spacing, kg (uniform: the estimator finds a bracket by it)."""
+        m = self.masses
+        return float((m[-1] - m[0]) / (len(m) - 1))
 
 
 def _channels(sensors):
@@ -111,8 +120,6 @@ def _channels(sensors):
                           f"accelerometer; the sensors have no {missing[0]}")
     idx = tuple(kinds.index(k) for k in CHANNELS)
     sigma = np.array([math.sqrt(sensors.channels[i].variance) for i in idx])
-    # a channel without noise or quantisation still has the model's own error: a floor
-    # of 1e-6 of its range keeps the weights finite
     return idx, sigma
 
 
@@ -168,6 +175,8 @@ def payload_family(model, path, duration: float, sample_time: float, sensors,
         strain_at = sensors.channels[idx[0]].position
         z[j, :, 0] = outputs.surface_strain(mm, x, strain_at)
         z[j, :, 1] = _tip_accelerations(mm, x, run.hub[2, k], run.ddq[k])
+    # a channel without noise or quantisation still has the model's own error: a floor
+    # of 1e-6 of its range keeps the weights finite
     floor = 1e-6 * np.abs(z).max(axis=(0, 1))
     rng = None if payload_range is None else (float(payload_range[0]),
                                               float(payload_range[1]))
@@ -200,9 +209,6 @@ class PayloadIdentifier:
         self.std0 = 0.25 * (hi - lo) if std0 is None else float(std0)
         dt = float(family.t[1] - family.t[0])
         self.lam = math.exp(-dt / memory) if memory > 0 else 1.0
-        m = np.asarray(family.masses, float)
-        dm = (m[-1] - m[0]) / (m.size - 1)
-        self._dm = dm if np.allclose(np.diff(m), dm, rtol=1e-9, atol=0.0) else None
         self.reset()
 
     def reset(self) -> None:
@@ -224,8 +230,7 @@ class PayloadIdentifier:
         holds it, not an extrapolation."""
         f = self.family
         lo, hi = f.design_range or (float(f.masses[0]), float(f.masses[-1]))
-        tol = max(0.01 * (hi - lo), 3.0 * self.std)
-        return bool(self._m < lo - tol or self._m > hi + tol)
+        return payload_outside(self._m, lo, hi, self.std)
 
     @property
     def std(self) -> float:
@@ -233,8 +238,7 @@ class PayloadIdentifier:
         residuals' own mean square where that exceeds the sensors' errors.  A statistical
         error: the systematic one (the members' interpolation, the loop's tracking) is
         larger, 3.1e-4 kg against a reported 2.8e-5 at 0.16 kg and 2 s (docs/rig.md)."""
-        s2 = self._r2 / self._n if self._n > 0 else 1.0
-        return math.sqrt(self.P * max(1.0, s2))
+        return float(payload_std(self.P, self._r2, self._n))
 
     def update(self, k: int, strain: float, accel: float) -> float:
         """Take sample k's two readings; returns the new estimate (kg).  Past the family's
@@ -243,14 +247,11 @@ class PayloadIdentifier:
         if k >= f.t.size:
             return self.estimate
         m = f.masses
-        # the bracket around the fit's value; past an end, the end's (extrapolated).  On
-        # uniform members, by the spacing, as the compiled block finds it
-        if self._dm is not None:
-            j = min(max(int(math.floor((self._m - m[0]) / self._dm)), 0), m.size - 2)
-            m_j, dm = m[0] + j * self._dm, self._dm
-        else:
-            j = int(np.clip(np.searchsorted(m, self._m) - 1, 0, m.size - 2))
-            m_j, dm = m[j], m[j + 1] - m[j]
+        # the bracket around the fit's value, by the spacing as the compiled block finds
+        # it; past an end, the end's (extrapolated)
+        dm = f.spacing
+        j = min(max(int(math.floor((self._m - m[0]) / dm)), 0), m.size - 2)
+        m_j = m[0] + j * dm
         for c, zc in ((0, strain), (1, accel)):
             if not math.isfinite(zc):
                 continue           # a lost sample teaches nothing

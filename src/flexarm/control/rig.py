@@ -1028,7 +1028,7 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
                           f"(reference.type = 'sine'; given a {task.kind.replace('_', '-')}): "
                           "the family's beams follow the sine's plan from rest")
     r = rules.for_model(model)
-    n = ctrl._tff.shape[0]
+    n = ctrl.table_samples
     fam = payload.payload_family(model, rig_plan_path(model, task, r), (n - 1) * r.sample_time,
                                  r.sample_time, sensors, payload_range=r.payload_range)
     lo, hi = float(fam.masses[0]), float(fam.masses[-1])

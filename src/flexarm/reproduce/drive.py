@@ -61,13 +61,6 @@ def _run(model, ctrl, task, compensated, drive, dist):
     return res, m, ctrl.friction_estimate if compensated else None
 
 
-def _curve(drive):
-    """The nominal stiffness curve a design on ``drive`` is told (None: linear)."""
-    if drive.stiffness_curve == "linear":
-        return None
-    return (drive.K1, drive.K2, drive.K3, drive.T1, drive.T2)
-
-
 #: the drives of a quick run (``flexarm reproduce --quick``, the tests' run)
 QUICK_DRIVES = ("linear", "friction_0.03", "size_17")
 
@@ -90,7 +83,7 @@ def drive_section(out, dur, lines, metrics, settings, quick: bool = False):
     ctrls = {}
     for ckey, _, kind, feedback in CONTROLLERS:
         for comp in (False, True):
-            for curve in {_curve(d) for _, _, d in drives}:
+            for curve in {d.nominal_curve for _, _, d in drives}:
                 rules = RigRules(friction_max=FRICTION_MAX if comp else 0.0,
                                  stiffness_curve=curve)
                 ctrls[ckey, comp, curve] = rig_controller(model, sensors, tasks[kind],
@@ -98,7 +91,7 @@ def drive_section(out, dur, lines, metrics, settings, quick: bool = False):
     for dkey, _, drive in drives:
         for ckey, _, kind, _ in CONTROLLERS:
             for comp in (False, True):
-                res, m, est = _run(model, ctrls[ckey, comp, _curve(drive)], tasks[kind],
+                res, m, est = _run(model, ctrls[ckey, comp, drive.nominal_curve], tasks[kind],
                                    comp, drive, dist)
                 names = (("max_abs_error_deg", "tip_vibration_mm") if kind == "sine"
                          else ("hub_error_deg", "residual_tip_mm"))

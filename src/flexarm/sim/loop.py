@@ -18,7 +18,7 @@ import numpy as np
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
-from ..arm.capture import PayloadChange, after_change, payload_change
+from ..arm.capture import PayloadChange, after_change, impact
 from ..arm.sensors import Sensor, SensorSet
 from ..control import kernel as ck
 from ..control.laws import Controller, _Compiled
@@ -232,8 +232,7 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
     def apply_event(i, k, x, arrays, held, dx_carry):
         """The payload change of event i at sample k: the state after, the new plant's
         arrays (the drive's memory carried over) and dx/dt for the accelerometer."""
-        e = events[i]
-        _, x_after, info = payload_change(plants[i].model, x, e.tip_mass, e.tip_inertia)
+        x_after, info = impact(plants[i].model, plants[i + 1].model, x)
         new = plants[i + 1].arrays()
         new[0][pk.SP_MEM:pk.SP_SIZE] = arrays[0][pk.SP_MEM:pk.SP_SIZE]
         if dx_carry is not None:
@@ -275,7 +274,7 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
         bar.close()
     else:
         noise = noise_stream.next(n_samples)
-        loop_state = {"held": 0.0, "pending": 0.0, "z_prev": 0.0, "sub_count": 0, "nrec": 0}
+        loop_state = dict(_LOOP_START)
         bounds_k = [0, *k_events, n_samples]
         for i in range(len(bounds_k) - 1):
             if i > 0:
@@ -397,21 +396,22 @@ def divergence_bounds(model: ArmModel) -> np.ndarray:
     return np.concatenate([[1e6, 1e4], qmax, [1e7, 1e5], 1e4 * qmax[:n], [1.0]])
 
 
+#: the Python loop's state at the run's start (:func:`_python_loop`)
+_LOOP_START = {"held": 0.0, "pending": 0.0, "z_prev": 0.0, "sub_count": 0, "nrec": 0}
+
+
 def _python_loop(controller, plant, sensor, x0, Ts, n_samples, n_sub, rec_sub, arrays, dp,
                  entry, rp, rtab, noise, quant, bounds, out_t, out_x, out_tau, out_ref, out_z,
-                 x_last, method, etd, k_begin=0, k_end=None, state=None):
+                 x_last, method, etd, k_begin, k_end, state):
     """The same loop as flexarm.sim.kernel.closed_loop, with a Python controller: samples
     ``k_begin`` to ``k_end`` of a run of ``n_samples``; ``state`` (held and pending
-    torques, the last measurement, the substep and record counts) carries the loop from
-    one segment to the next (a payload change between them)."""
+    torques, the last measurement, the substep and record counts: :data:`_LOOP_START`)
+    carries the loop from one segment to the next (a payload change between them)."""
     channels = None if sensor.ideal else sensor.kernel(plant.model, Ts)
     x = x0.copy()
     work = np.empty((pk.WORK_ROWS, x.size))
     nw = np.empty((4, x.size // 2))
     hstep = Ts / n_sub
-    state = {"held": 0.0, "pending": 0.0, "z_prev": 0.0, "sub_count": 0,
-             "nrec": 0} if state is None else state
-    k_end = n_samples if k_end is None else k_end
     nrec = state["nrec"]
     sub_count = state["sub_count"]
     buf = np.empty(3)

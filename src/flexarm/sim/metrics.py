@@ -128,6 +128,8 @@ def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) ->
     for i, (t_a, params) in enumerate(stretches):
         t_b = stretches[i + 1][0] if i + 1 < len(stretches) else np.inf
         sel = (t_w >= t_a) & (t_w < t_b)
+        if not sel.any():
+            continue            # a stretch before the window: its orbit is not needed
         try:
             key = (params, model.n_modes, model.nonlinearity, reference, dt)
             hash(key)
@@ -141,8 +143,6 @@ def tip_vibration(res: SimulationResult, reference, settle_time: float = 1.0) ->
         except DesignError as exc:
             return {"tip_vibration_mm": None, "tip_vibration_note": str(exc)}
         peak = max(peak, float(np.abs(forced).max()))
-        if not sel.any():
-            continue
         phase = np.mod(t_w[sel] - t0, T)
         if grid is None:
             # the record step divides the period: the orbit is tabulated at the samples
