@@ -27,9 +27,10 @@ def _payloads(model, lo, hi, k):
     return [model.with_params(tip_mass=float(m)) for m in tr.chebyshev_payloads(lo, hi, k)]
 
 
-def _modal_end_state(model, path, T):
-    """(q, dq)(T) of the hub-held *linear* beam under the path, by DOP853 (rtol 1e-11):
-    an integration independent of the planner's first-order-hold propagation."""
+def _modal_end_state(model, path, T, t0=0.0, z0=None):
+    """(q, dq)(T) of the hub-held *linear* beam under the path from (q, dq)(t0) = z0
+    (default rest), by DOP853 (rtol 1e-11): an integration independent of the planner's
+    first-order-hold propagation."""
     n = model.n_modes
     w = np.asarray(model.modes.omega)
     c = np.asarray(model.modal_c)
@@ -39,8 +40,9 @@ def _modal_end_state(model, path, T):
         a = path.jet(t, 2)[2, 0]
         return np.concatenate([z[n:], -h * a - c * z[n:] - w**2 * z[:n]])
 
-    sol = scipy.integrate.solve_ivp(f, (0.0, T), np.zeros(2 * n), method="DOP853",
-                                    rtol=1e-11, atol=1e-14, max_step=T / 400)
+    z0 = np.zeros(2 * n) if z0 is None else np.asarray(z0, float)
+    sol = scipy.integrate.solve_ivp(f, (t0, T), z0, method="DOP853",
+                                    rtol=1e-11, atol=1e-14, max_step=(T - t0) / 400)
     return sol.y[:, -1]
 
 
@@ -91,6 +93,26 @@ def test_linear_plan_leaves_the_design_payloads_at_rest_by_an_independent_integr
     for m in models:
         z = _modal_end_state(m, plan.path, 1.2)
         assert tr._tip_amplitude(m, z) < 1e-9
+
+
+def test_a_transition_from_a_ringing_beam_stills_it_by_an_independent_integration():
+    """A transition that starts with the beams already moving (``starts``: each design
+    model's (q, dq) at ta, here ringing at 20-40 mm of tip) ends them at rest: integrated
+    by DOP853 from those states along the planned path, every design payload is within
+    1e-9 m of rest at the tip (planner tolerance 1e-7 m). The same path from rest leaves
+    them ringing: the start states are what it cancels."""
+    lin = fa.ArmModel(P.replace(modal_damping=0.02), 2, "linear")
+    models = _payloads(lin, 0.15, 0.25, 3)
+    starts = [np.array([0.02, -0.001, 0.1, 0.3]) * (1 + 0.2 * i) for i in range(3)]
+    hold = ff.ConstantPath(0.0)
+    zeros = [np.zeros(4)] * 3
+    plan = tr.plan_transition(models, hold, ff.ConstantPath(0.5), 0.5, 1.7, zeros,
+                              "test", nominal=lin, starts=starts)
+    for m, z0 in zip(models, starts, strict=True):
+        assert tr._tip_amplitude(m, z0) > 0.02
+        z = _modal_end_state(m, plan.path, 1.7, 0.5, z0)
+        assert tr._tip_amplitude(m, z) < 1e-9
+        assert tr._tip_amplitude(m, _modal_end_state(m, plan.path, 1.7, 0.5)) > 1e-3
 
 
 def test_the_plan_is_the_smoothest_path_that_meets_its_end_conditions():

@@ -297,14 +297,15 @@ class LinearTransition:
         return float(np.abs(self.tau0 + self.tau_D @ c).max())
 
 
-def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None, base=None
-                      ) -> LinearTransition:
+def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None, base=None,
+                      starts=None) -> LinearTransition:
     """The planned transition family on the linear beams of ``models`` (the design
     payloads), its torque on ``nominal`` (default: the middle design model).  ``base``: a
     hub path to correct on [ta, tb] instead of the Hermite polynomial between the
     neighbouring paths (it must meet their jets at both ends itself); the jerk minimised
     is then the correction's alone (the given path is the user's, not the planner's to
-    smooth), else the whole path's."""
+    smooth), else the whole path's.  ``starts``: each design model's beam state (q, dq)
+    at ta (default: at rest); its free response is part of what the plan must cancel."""
     models = _check_models(models)
     nominal = models[len(models) // 2] if nominal is None else nominal
     T = float(tb - ta)
@@ -335,8 +336,11 @@ def linear_transition(models, start_piece, end_piece, ta, tb, nominal=None, base
     a_base = base_path.jet(t, 2)[2]
     # the beam's end states of every design model, per coefficient and for the base
     rows, r0 = [], []
-    for m in models:
+    for i, m in enumerate(models):
         x_end = _propagate(m, np.column_stack([A, a_base]), hg, history=False)
+        if starts is not None:
+            x_end[:, -1] += scipy.linalg.expm(_modal_blocks(m)[0] * T) @ np.asarray(
+                starts[i], float)
         W = _weights(m)[:, None]
         rows.append(W * x_end[:, :-1])
         r0.append(W[:, 0] * x_end[:, -1])
@@ -457,7 +461,8 @@ def _levenberg_marquardt(R, n_c, fd_steps, tipw, objective, tol, max_iter):
 
 
 def plan_transition(models, start_piece, end_piece, ta, tb, targets, label, nominal=None,
-                    tol=0.1 * PLAN_TOLERANCE, max_iter=40, linear=None) -> TransitionPlan:
+                    tol=0.1 * PLAN_TOLERANCE, max_iter=40, linear=None, starts=None
+                    ) -> TransitionPlan:
     """The planned transition that puts every design model's beam on its target at
     tb (module docstring): Newton on the nonlinear beams, chord Jacobian the identity
     (the linear beams'), updated by Broyden, a forward-difference one if no step pays
@@ -465,10 +470,11 @@ def plan_transition(models, start_piece, end_piece, ta, tb, targets, label, nomi
 
     A plan that leaves more than :data:`PLAN_TOLERANCE` of tip vibration in a design
     model is refused with a one-line DesignError that says how far the beams are from
-    the linear planning model."""
+    the linear planning model.  ``starts``: each design model's beam state at ta
+    (default: at rest)."""
     tic = time.perf_counter()
     models = _check_models(models)
-    lin = (linear_transition(models, start_piece, end_piece, ta, tb, nominal)
+    lin = (linear_transition(models, start_piece, end_piece, ta, tb, nominal, starts=starts)
            if linear is None else linear)
     piece0 = lin.piece
     beams = [ff.HubDrivenBeam(m) for m in models]
@@ -479,12 +485,14 @@ def plan_transition(models, start_piece, end_piece, ta, tb, targets, label, nomi
     n_c = piece0.D.shape[1]
     terms = piece0.unit_jets(t, 2)
     W = [_weights(m) for m in models]
-    z_start = np.zeros(2 * models[0].n_modes)
+    z_starts = ([np.zeros(2 * models[0].n_modes)] * len(models) if starts is None
+                else [np.asarray(z, float) for z in starts])
 
     def R(c):
         jets = jets0 + np.tensordot(c, terms, 1)
-        return np.concatenate([w * (b.run_jets(t, jets, z_start).z[-1] - zt)
-                               for b, zt, w in zip(beams, targets, W, strict=True)])
+        return np.concatenate([w * (b.run_jets(t, jets, z0).z[-1] - zt)
+                               for b, z0, zt, w in zip(beams, z_starts, targets, W,
+                                                       strict=True)])
 
     # forward-difference steps: FD_TIP of tip motion per coefficient
     steps_fd = np.concatenate([np.concatenate([FD_TIP * m.modes.omega / np.maximum(
