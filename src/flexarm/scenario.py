@@ -174,6 +174,7 @@ RIG_KEYS = {
     "friction_max": (_NUM, 0.0, 0.0, 1e3),
     # identify the payload online (flexarm.control.payload; a sine task)
     "identify_payload": (_BOOL, False, None, None),
+    "adapt_payload": (_BOOL, False, None, None),
     "plan": (_STR, "closed_loop", PLANS, None),
     "gear_min": (_NUM, 0.7, 0.0, 1.0),
     "gear_max": (_NUM, 1.5, 1.0, 1e3),
@@ -606,6 +607,8 @@ class Scenario:
             out["payload_estimate_kg"] = pay["final_kg"]
             out["payload_std_kg"] = pay["final_std_kg"]
             out["payload_out_of_range"] = pay["out_of_range"]
+            if "adaptation" in pay:     # the plan it moved onto (control.payload_adaptation)
+                out["payload_adaptation"] = dict(pay["adaptation"])
         if "controller_status" in res.info:    # a block controller's gate (control.faults)
             out["controller_status"] = dict(res.info["controller_status"])
         info = getattr(self.controller, "info", None)
@@ -691,6 +694,7 @@ def _rig(c, ref, duration, cmodel, sensor):
                      reference_state=r["reference_state"], settle_time=r["settle_time"],
                      gear_range=(r["gear_min"], r["gear_max"]),
                      friction_max=r["friction_max"], identify_payload=r["identify_payload"],
+                     adapt_payload=r["adapt_payload"],
                      stiffness_curve=(None if r["stiffness_curve"] == "linear"
                                       else tuple(r["stiffness_curve"])))
     controller, _ = rig_controller(cmodel, sensor, task, rules, c["feedback"], r["plan"])

@@ -25,11 +25,13 @@ plant, with the unmodelled modes aliased, and what each channel's gain does ther
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 from ..arm import ArmModel
 from . import kernel as ck
 
-__all__ = ["controller_gain", "controller_linearization", "sampled_closed_loop",
+__all__ = ["clamped_frequencies", "controller_gain", "controller_linearization",
+           "sampled_closed_loop",
            "pole_summary", "zoh_plant", "measured_closed_loop", "block_closed_loop",
            "sampled_plant", "block_response", "block_torque_response", "controller_response",
            "spillover", "noise_budget", "disturbance_response"]
@@ -346,3 +348,12 @@ def disturbance_response(controller, plant_model: ArmModel, amplitude: float,
     G = np.linalg.solve(zz * np.eye(Acl.shape[0]) - Acl, Bd)
     return (float(abs(G[1, 0]) * amplitude),
             float(abs(G[2:2 + plant_model.n_modes, 0] @ plant_model.modes.tip) * amplitude))
+
+
+def clamped_frequencies(model) -> np.ndarray:
+    """The beam's natural frequencies with the hub held (rad/s, ascending): the zeros of
+    the torque-to-joint-encoder channel, and the modes a stiff hub servo leaves the beam."""
+    M = model.mass_matrix(model.rest_state())
+    K = model.stiffness_matrix()
+    w2 = scipy.linalg.eigh(K[2:, 2:], M[2:, 2:], eigvals_only=True)
+    return np.sqrt(np.abs(np.sort(w2)))

@@ -333,7 +333,22 @@ GP_D0, GP_DN, GP_Z0, GP_ZN, GP_MENC, GP_STILL_N, GP_TS, GP_FTRUST = range(10, 18
 # samples the estimate is logged for
 (GP_PAY_N, GP_PAY_LO, GP_PAY_DM, GP_PAY_CS, GP_PAY_CA, GP_PAY_SS, GP_PAY_SA, GP_PAY_LAM,
  GP_PAY_M0, GP_PAY_P0, GP_PAY_COL, GP_PAY_LOG) = range(18, 30)
-GP_SIZE = 30
+# the adaptation onto the identified payload's plan (flexarm.control.payload_adaptation):
+# the plans' members (0: off), the switch sample, the torque table's first plan column,
+# the channels (each member's columns: its torque change, then its reference
+# measurement's change per channel), the design range, and from GP_AD_MASS and GP_AD_SEG
+# the members' payloads and segments (AD_MAX slots each)
+AD_MAX = 32
+(GP_AD_N, GP_AD_K, GP_AD_COL, GP_AD_NZ, GP_AD_LO, GP_AD_HI) = range(30, 36)
+GP_AD_MASS = 36
+GP_AD_SEG = GP_AD_MASS + AD_MAX
+GP_SIZE = GP_AD_SEG + AD_MAX
+#: members per interpolation of the plans (Lagrange, cubic), and how far past a segment's
+#: end member next to another segment an estimate is still that segment's (a fraction of
+#: the spacing there: the estimate errs by some 0.1 g near the resonance, the spacing is
+#: 12.5 g)
+AD_STENCIL = 4
+AD_EXTRAPOLATION = 0.25
 # per-channel gate memory, gs[i, GS_*]
 (GS_LAST, GS_SAME, GS_MOTION, GS_REJ, GS_E, GS_ZREF, GS_SEEN, GS_ZACC, GS_ANCHOR,
  GS_ZACC2) = range(10)
@@ -351,7 +366,11 @@ ST_ZLAST, ST_STILL, ST_STUCK = 22, 23, 24
 # variance, and its residuals' forgotten power and count; after ST_SIZE, with
 # GP_PAY_LOG > 0, its estimate and standard deviation per sample
 ST_PAY_M, ST_PAY_P, ST_PAY_R2, ST_PAY_NN = 25, 26, 27, 28
-ST_SIZE = 29
+# the adaptation: its state (AD_*), the estimate it switched at, the stencil's first
+# member and size, its weights (AD_STENCIL)
+ST_AD_STATE, ST_AD_M, ST_AD_J0, ST_AD_NW, ST_AD_W = 29, 30, 31, 32, 33
+ST_SIZE = ST_AD_W + AD_STENCIL
+AD_PENDING, AD_ADAPTED, AD_OUTSIDE, AD_BETWEEN = 0, 1, 2, 3
 STATE_OK, STATE_DEGRADED, STATE_STOPPED = 0, 1, 2
 (REASON_NONE, REASON_NONFINITE, REASON_RANGE, REASON_JUMP, REASON_STUCK, REASON_NO_ENCODER,
  REASON_TORQUE) = range(7)
@@ -424,11 +443,15 @@ def payload_outside(m, lo, hi, std):
 
 
 @njit(cache=True, inline="always")
-def payload_update(k, kz, work, zref, tff, gpar, st):
+def payload_update(k, kz, work, zref, tff, gpar, st, learn):
     """One sample of the payload identifier (flexarm.control.payload.PayloadIdentifier,
     which this follows operation for operation): the gated strain and accelerometer
     readings against the family's predictions in the torque table's columns, a
-    one-parameter recursive least squares on the bracket of the current fit."""
+    one-parameter recursive least squares on the bracket of the current fit; without
+    ``learn`` the fit holds and is logged."""
+    if not learn:
+        _payload_log(k, gpar, st)
+        return
     n_f = int(gpar[GP_PAY_N])
     lo = gpar[GP_PAY_LO]
     dm = gpar[GP_PAY_DM]
@@ -462,10 +485,97 @@ def payload_update(k, kz, work, zref, tff, gpar, st):
     st[ST_PAY_P] = P
     st[ST_PAY_R2] = r2
     st[ST_PAY_NN] = nn
+    _payload_log(k, gpar, st)
+
+
+@njit(cache=True, inline="always")
+def _payload_log(k, gpar, st):
     if k < gpar[GP_PAY_LOG]:
-        hi = lo + (n_f - 1) * dm
-        st[ST_SIZE + 2 * k] = min(max(m, lo), hi)
-        st[ST_SIZE + 2 * k + 1] = payload_std(P, r2, nn)
+        lo = gpar[GP_PAY_LO]
+        hi = lo + (gpar[GP_PAY_N] - 1.0) * gpar[GP_PAY_DM]
+        st[ST_SIZE + 2 * k] = min(max(st[ST_PAY_M], lo), hi)
+        st[ST_SIZE + 2 * k + 1] = payload_std(st[ST_PAY_P], st[ST_PAY_R2], st[ST_PAY_NN])
+
+
+@njit(cache=True)
+def adapt_stencil(masses, segments, m, w):
+    """The plans' interpolation at payload m (flexarm.control.payload_adaptation.stencil):
+    up to AD_STENCIL consecutive members of the segment that holds m, centred on m's
+    interval as the segment allows, their Lagrange weights in ``w``; returns (first
+    member, count), count 0 where no segment holds m.  A segment holds its span and,
+    past an end member next to another segment, AD_EXTRAPOLATION of the spacing there."""
+    M = masses.shape[0]
+    for i in range(M - 1):
+        if segments[i] != segments[i + 1]:
+            continue
+        lo_m = masses[i]
+        hi_m = masses[i + 1]
+        gap = AD_EXTRAPOLATION * (masses[i + 1] - masses[i])
+        if i > 0 and segments[i - 1] != segments[i]:
+            lo_m -= gap
+        if i + 2 < M and segments[i + 2] != segments[i]:
+            hi_m += gap
+        if m < lo_m or m > hi_m:
+            continue
+        lo = i
+        while lo > 0 and segments[lo - 1] == segments[i]:
+            lo -= 1
+        hi = i + 1
+        while hi < M - 1 and segments[hi + 1] == segments[i]:
+            hi += 1
+        count = min(AD_STENCIL, hi - lo + 1)
+        j0 = min(max(i - (count - 2) // 2, lo), hi - count + 1)
+        for a in range(count):
+            v = 1.0
+            for b in range(count):
+                if a != b:
+                    v *= (m - masses[j0 + b]) / (masses[j0 + a] - masses[j0 + b])
+            w[a] = v
+        return j0, count
+    return 0, 0
+
+
+@njit(cache=True, inline="always")
+def adapt_select(gpar, st, final):
+    """The plans' members and weights at the identifier's fit now
+    (flexarm.control.payload_adaptation): before the switch they follow the fit, and
+    keep their last values where it cannot be interpolated; at the switch (``final``)
+    they are kept for good, or, with the fit outside the design range (by 1 % of its
+    span) or between segments, dropped (the nominal tables go on)."""
+    m = st[ST_PAY_M]
+    lo = gpar[GP_AD_LO]
+    hi = gpar[GP_AD_HI]
+    tol = 0.01 * (hi - lo)
+    count = 0
+    outside = m < lo - tol or m > hi + tol
+    if not outside:
+        n = int(gpar[GP_AD_N])
+        j0, count = adapt_stencil(gpar[GP_AD_MASS:GP_AD_MASS + n],
+                                  gpar[GP_AD_SEG:GP_AD_SEG + n], m,
+                                  st[ST_AD_W:ST_AD_W + AD_STENCIL])
+        if count > 0:
+            st[ST_AD_J0] = j0
+            st[ST_AD_NW] = count
+    if final:
+        st[ST_AD_M] = m
+        if count > 0:
+            st[ST_AD_STATE] = AD_ADAPTED
+        else:
+            st[ST_AD_STATE] = AD_OUTSIDE if outside else AD_BETWEEN
+            st[ST_AD_NW] = 0.0
+
+
+@njit(cache=True, inline="always")
+def adapt_value(kk, offset, tff, gpar, st):
+    """The adapted plan's change at table row kk: the torque's (offset 0) or channel
+    i's reference measurement's (offset 1 + i), weighted over the stencil."""
+    stride = 1 + int(gpar[GP_AD_NZ])
+    col = int(gpar[GP_AD_COL]) + offset
+    j0 = int(st[ST_AD_J0])
+    v = 0.0
+    for a in range(int(st[ST_AD_NW])):
+        v += st[ST_AD_W + a] * tff[kk, col + (j0 + a) * stride]
+    return v
 
 
 @njit(cache=True, inline="always")
@@ -638,6 +748,13 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     period = int(gpar[GP_PERIOD])
     kk = table_row(k, tff.shape[0], period) if tff.shape[0] > 0 else -1
     tau_ff = tff[kk, 0] if kk >= 0 else 0.0
+    adapting = False
+    if gpar[GP_AD_N] > 0.0 and kk >= 0:
+        if st[ST_AD_STATE] == AD_PENDING:
+            adapt_select(gpar, st, k >= gpar[GP_AD_K])
+        if st[ST_AD_NW] > 0.0:
+            adapting = True
+            tau_ff += adapt_value(kk, 0, tff, gpar, st)
     # the friction feedforward: the estimated level along the planned motion's direction
     s_f = tff[kk, 1] if kk >= 0 else 0.0
     f_ff = st[ST_FHAT] * s_f
@@ -653,6 +770,10 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
         st[ST_NOENC] += 1.0
         if gpar[GP_STOP_N] > 0.0 and st[ST_NOENC] >= gpar[GP_STOP_N]:
             return _stop(t, k, REASON_NO_ENCODER, gpar, st)
+    if adapting:
+        # the adapted plan's reference: the deviation from it, not from the nominal's
+        for i in range(nz):
+            work[i] -= adapt_value(kk, 1 + i, tff, gpar, st)
     for i in range(nv):
         v = 0.0
         for j in range(m):
@@ -714,8 +835,16 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     for i in range(m):
         xc[i] = work[o_x + i]
     if gpar[GP_PAY_N] > 0.0 and k < tff.shape[0] and kz == k:
-        # the plan's first pass only: the family's beams follow the plan from rest
-        payload_update(k, kz, work, zref, tff, gpar, st)
+        # the plan's first pass only: the family's beams follow the plan from rest; and
+        # not after the switch onto an adapted plan, which they do not follow
+        if adapting:
+            # the identifier reads the gated readings themselves, not their deviation
+            # from the adapted plan's reference
+            for c in range(2):
+                ch = int(gpar[GP_PAY_CS + c])
+                work[ch] += adapt_value(kk, 1 + ch, tff, gpar, st)
+        payload_update(k, kz, work, zref, tff, gpar, st,
+                       gpar[GP_AD_N] == 0.0 or st[ST_AD_STATE] == AD_PENDING)
     return tau
 
 

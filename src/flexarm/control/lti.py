@@ -179,19 +179,43 @@ class LinearController(_Compiled):
         g[ck.GP_FP0E] = disturbance_var
         self.reset()
 
-    def configure_payload(self, family, m0: float, std0: float, memory: float) -> None:
+    def configure_payload(self, family, m0: float, std0: float, memory: float,
+                          plans=None) -> None:
         """Online payload identification (:mod:`flexarm.control.payload`) in the
         compiled block: the family's predictions go into the torque table's columns
         after the first two, one row per sample (the family must cover the table), the
-        estimate is logged per sample."""
+        estimate is logged per sample.  ``plans``
+        (:class:`flexarm.control.payload_adaptation.PayloadPlans`): at their switch
+        sample the block moves its tables onto the estimate's plan; their changes go
+        into the columns after the family's, per member the torque's and then each
+        channel's."""
         m = np.asarray(family.masses, float)
         n = self._tff.shape[0]
         if family.z.shape[1] < n:
             raise ConfigError(f"payload family covers {family.z.shape[1]} samples; the "
                               f"controller's tables have {n}")
         cols = family.z[:, :n, :].transpose(1, 0, 2).reshape(n, 2 * m.size)
-        self._tff = np.ascontiguousarray(np.column_stack([self._tff[:, :2], cols]))
+        blocks = [self._tff[:, :2], cols]
         g = self._gpar
+        g[ck.GP_AD_N] = 0.0
+        if plans is not None:
+            nz = self._zref.shape[1]
+            M = plans.masses.size
+            if plans.dtau.shape != (n, M) or plans.dz.shape != (n, M, nz):
+                raise ConfigError(f"payload plans have {plans.dtau.shape[0]} rows and "
+                                  f"{plans.dz.shape[2]} channels; the controller's tables "
+                                  f"have {n} and {nz}")
+            if not 1 <= M <= ck.AD_MAX:
+                raise ConfigError(f"payload plans: {M} members, allowed 1 to {ck.AD_MAX}")
+            blocks.append(np.concatenate([plans.dtau[:, :, None], plans.dz], axis=2)
+                          .reshape(n, M * (1 + nz)))
+            g[ck.GP_AD_N], g[ck.GP_AD_K] = M, plans.k_switch
+            g[ck.GP_AD_COL], g[ck.GP_AD_NZ] = 2 + 2 * m.size, nz
+            g[ck.GP_AD_LO], g[ck.GP_AD_HI] = plans.design_range
+            g[ck.GP_AD_MASS:ck.GP_AD_MASS + M] = plans.masses
+            g[ck.GP_AD_SEG:ck.GP_AD_SEG + M] = plans.segments
+        self._plans = plans
+        self._tff = np.ascontiguousarray(np.column_stack(blocks))
         g[ck.GP_PAY_N] = m.size
         g[ck.GP_PAY_LO], g[ck.GP_PAY_DM] = m[0], family.spacing
         g[ck.GP_PAY_CS], g[ck.GP_PAY_CA] = family.channels
@@ -227,6 +251,27 @@ class LinearController(_Compiled):
         span and three standard deviations)."""
         return ck.payload_outside(self._st[ck.ST_PAY_M], *self._payload_range,
                                   self.payload_std)
+
+    @property
+    def payload_adaptation(self) -> dict | None:
+        """The adaptation's state (None without plans): ``state`` "pending" (before the
+        switch), "adapted", "outside the design range" or "between segments" (the
+        estimate in the band of an internal resonance, where no plan is interpolated);
+        the estimate it switched at and the members and weights it uses."""
+        if self._gpar[ck.GP_AD_N] == 0:
+            return None
+        st = self._st
+        state = {ck.AD_PENDING: "pending", ck.AD_ADAPTED: "adapted",
+                 ck.AD_OUTSIDE: "outside the design range",
+                 ck.AD_BETWEEN: "between segments"}[int(st[ck.ST_AD_STATE])]
+        out = {"state": state, "switch_s": self._plans.k_switch * self.sample_time}
+        if state != "pending":
+            out["estimate_kg"] = float(st[ck.ST_AD_M])
+        if state == "adapted":
+            j0, nw = int(st[ck.ST_AD_J0]), int(st[ck.ST_AD_NW])
+            out["members_kg"] = [float(v) for v in self._plans.masses[j0:j0 + nw]]
+            out["weights"] = [float(v) for v in st[ck.ST_AD_W:ck.ST_AD_W + nw]]
+        return out
 
     def payload_history(self, n_samples: int):
         """(estimate, std) per sample (kg) of the first ``n_samples`` samples since the

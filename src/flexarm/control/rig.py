@@ -76,15 +76,15 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.linalg
 
 from ..arm import ArmModel
 from ..arm import kernel as pk
 from ..arm.drive import Drive
 from ..errors import ConfigError, DesignError
-from . import analysis, payload
+from . import analysis, payload, payload_adaptation
 from . import feedforward as ff
 from . import transition as tr
+from .analysis import clamped_frequencies
 from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
 from .faults import jump_bounds
@@ -245,8 +245,9 @@ class RigRules:
     and N m at the joint, the catalogue's) whose twist the feedforward follows, None for
     the model's linear spring (the linear loop is designed on the model's K either way);
     ``identify_payload``: identify the payload online from the strain gauge and the
-    accelerometer (:mod:`flexarm.control.payload`; a sine task; the estimate is recorded,
-    nothing adapts to it yet).
+    accelerometer (:mod:`flexarm.control.payload`; a sine task; the estimate is
+    recorded); ``adapt_payload``: with it, move the feedforward onto the identified
+    payload's plan at t_join / 2 (:mod:`flexarm.control.payload_adaptation`).
     """
 
     sample_time: float = 1e-3
@@ -272,8 +273,13 @@ class RigRules:
     friction_max: float = 0.0
     stiffness_curve: tuple | None = None
     identify_payload: bool = False
+    adapt_payload: bool = False
 
     def __post_init__(self):
+        if self.adapt_payload and not self.identify_payload:
+            raise ConfigError("controller.rig.adapt_payload = true needs "
+                              "controller.rig.identify_payload = true: it adapts to the "
+                              "identified payload")
         if self.stiffness_curve is not None:
             curve = tuple(self.stiffness_curve)
             if len(curve) != 5 or not all(isinstance(v, int | float)
@@ -336,7 +342,7 @@ class RigRules:
         """These rules with the friction compensation and the payload identification
         off: what the design (its plan, its estimator, its regulator) and its caches
         depend on; both are set on the finished controller (:func:`design_rig`)."""
-        return replace(self, friction_max=0.0, identify_payload=False)
+        return replace(self, friction_max=0.0, identify_payload=False, adapt_payload=False)
 
     def for_model(self, model) -> RigRules:
         """These rules with every range that depends on the arm resolved against the
@@ -619,15 +625,6 @@ def _robust_measure(em0, reg, hub, delay, g_aw, plants, Ts, damping_floor=None,
                     worst = min(worst, float(np.min(-s.real[ring])) / settle_rate)
         return float(worst)
     return margin
-
-
-def clamped_frequencies(model) -> np.ndarray:
-    """The beam's natural frequencies with the hub held (rad/s, ascending): the zeros of
-    the torque-to-joint-encoder channel, and the modes a stiff hub servo leaves the beam."""
-    M = model.mass_matrix(model.rest_state())
-    K = model.stiffness_matrix()
-    w2 = scipy.linalg.eigh(K[2:, 2:], M[2:, 2:], eigvals_only=True)
-    return np.sqrt(np.abs(np.sort(w2)))
 
 
 def _least_decay(blocks, sampled, Ts, sensors, where=False):
@@ -1033,11 +1030,32 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
                                  r.sample_time, sensors, payload_range=r.payload_range)
     lo, hi = float(fam.masses[0]), float(fam.masses[-1])
     std0 = 0.25 * (hi - lo)
-    ctrl.configure_payload(fam, float(model.params.tip_mass), std0, payload.MEMORY)
-    return {"family_kg": [float(v) for v in fam.masses],
-            "design_range_kg": [float(v) for v in fam.design_range],
-            "memory_s": payload.MEMORY, "start_kg": float(model.params.tip_mass),
-            "start_std_kg": std0, "channel_errors": [float(v) for v in fam.sigma]}
+    plans = _payload_plans(model, sensors, task, r, fam.masses) if r.adapt_payload else None
+    ctrl.configure_payload(fam, float(model.params.tip_mass), std0, payload.MEMORY, plans)
+    out = {"family_kg": [float(v) for v in fam.masses],
+           "design_range_kg": [float(v) for v in fam.design_range],
+           "memory_s": payload.MEMORY, "start_kg": float(model.params.tip_mass),
+           "start_std_kg": std0, "channel_errors": [float(v) for v in fam.sigma]}
+    if plans is not None:
+        out["adaptation"] = plans.info
+    return out
+
+
+def _payload_plans(model, sensors, task, rules, masses):
+    """The plans of the payload family (:mod:`flexarm.control.payload_adaptation`):
+    switch at t_join / 2, land one period later, on the controller's own tables."""
+    period = 1.0 / task.frequency
+    t_join = rules.t_join if rules.t_join is not None else period
+    t_switch = round(0.5 * t_join / rules.sample_time) * rules.sample_time
+    tab, _, _ = rig_feedforward(model, task, rules.without_compensation())
+    zref = _reference_tables(model, sensors, tab, rules, 0)[1]
+    margin = model.slow_inertia * rules.e_amplitude / model.params.gear_ratio
+    limit = rules.torque_limit
+    return payload_adaptation.payload_plans(
+        model, rig_plan_path(model, task, rules), task.sine_reference, masses, tab.tau,
+        zref, sensors, t_switch, t_switch + period, rules.sample_time, rules.payload_range,
+        delay=int(sensors.delay), torque_limit=limit, margin=margin if limit else 0.0,
+        drive=rules.nominal_drive)
 
 
 def _gate(ctrl, sensors, task, rules, z_ref, kf):

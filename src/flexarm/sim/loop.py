@@ -298,6 +298,9 @@ def simulate(plant: _Plant, controller: Controller, duration: float,
                            "final_kg": controller.payload_estimate,
                            "final_std_kg": controller.payload_std,
                            "out_of_range": controller.payload_out_of_range}
+        adaptation = getattr(controller, "payload_adaptation", None)
+        if adaptation is not None:
+            info["payload"]["adaptation"] = adaptation
     if status == STATUS_OK:
         message = (f"simulated {n_samples * Ts:g} s: {n_samples} samples of {Ts:g} s, "
                    f"{n_sub} {integrator.name} substeps each")

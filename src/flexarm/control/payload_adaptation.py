@@ -1,0 +1,211 @@
+r"""The feedforward moved onto the identified payload's orbit (issue 23, item 2): a
+family of plans, one per payload, and the switch to the estimate's interpolated plan.
+
+**Why a switch and not a gradual change.**  An off-nominal beam that follows the nominal
+start lands off its own periodic orbit and rings about it for as long as its structural
+damping allows: 14 mm at 0.15 kg, 171 mm at 0.25 kg (docs/rig.md).  The servo does not
+damp the beam, and the orbit is the beam's response to the exact sine, so what has to
+change is the hub's path *before* the beam reaches the orbit: a transition planned from
+that payload's beam onto its own orbit.  Once the hub is on the sine nothing more is to be
+gained from the feedforward (the internal model already holds the hub there).
+
+**The plan of one payload m** (:func:`payload_plans`): its beam at the switch t_a, under
+the nominal start from rest (what the plant's beam does while the estimate forms); the
+minimum-jerk transition on [t_a, t_b] from that state onto m's periodic orbit at t_b
+(:func:`flexarm.control.transition.plan_transition` with ``starts``); the exact inverse
+dynamics of that path on m's model from t_a.  The controller's tables change by the
+plan's torque and reference measurement minus the nominal ones from the switch on.
+
+**Rules.**  t_a = t_join / 2 (0.5 s for the paper's sine): the estimate is within 0.2 % by
+0.25 s (docs/rig.md), and the earlier the switch, the less the plant's beam has drifted
+from the member's (the nominal start's tracking error off nominal).  t_b = t_a + one
+period: the transition is as long as the start's own, the gentlest a period allows.
+
+**The members and their interpolation.**  The identification's family
+(:func:`flexarm.control.payload.payload_family`, 13 payloads 12.5 g apart for Table I) is
+the plans' too.  Between members the tables are interpolated by Lagrange over up to four
+consecutive members around the estimate (:func:`stencil`): measured on 0.15625 kg, the
+linear interpolation at 12.5 g left 0.63 mm of tip vibration where the exact plan leaves
+0.09 mm; the cubic one 0.10 mm (``examples/payload_adaptation_study.py``).
+
+**The 3:1 band.**  Near the internal resonance of the orbit (about 0.24 kg for Table I)
+the periodic orbit is not found (Newton from the linear orbit fails at 0.239, 0.242-0.244
+and 0.246 kg on a 1 g grid) and, where found, moves 20 mm per gram of payload.  Each
+interval between members is checked at its midpoint; where a member or a midpoint has no
+orbit the members on either side belong to different *segments*, and no stencil crosses
+between them.  An estimate between two segments is not adapted, and says so.
+
+**Stability.**  The switch changes the feedforward tables only: exogenous signals of the
+loop, once, at t_a.  The feedback (the servo, whose gains are fixed and whose loop S3
+keeps stable over the design range) is the same before and after, so the loop is stable
+for every frozen estimate exactly when the fixed loop is stable on that plant
+(``tests/test_payload_adaptation.py`` checks it on n = 2, 4 and 8 plants over the range).
+
+**What it cannot do.**  A plan is only as good as the estimate: 0.3 g off at 0.15 kg
+leaves 0.27 mm, 0.1 g off at 0.25 kg leaves 2 mm (the orbit's sensitivity near the
+resonance).  And a payload that changes after the switch (a capture) is not followed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DesignError
+from . import feedforward as ff
+from . import kernel as ck
+from . import transition as tr
+from .analysis import clamped_frequencies
+
+__all__ = ["PayloadPlans", "payload_plans", "stencil", "MAX_MEMBERS", "STENCIL",
+           "EXTRAPOLATION", "rotation_number"]
+
+#: the most members a controller's plans may have (the compiled block's slots)
+MAX_MEMBERS = ck.AD_MAX
+#: members per interpolation (Lagrange, cubic)
+STENCIL = ck.AD_STENCIL
+#: how far past a segment's end member, next to another segment, an estimate is still
+#: that segment's (a fraction of the spacing there)
+EXTRAPOLATION = ck.AD_EXTRAPOLATION
+
+
+@dataclass
+class PayloadPlans:
+    """Per member j: payload ``masses[j]`` (kg), ``segments[j]`` (members of one segment
+    interpolate together), the change of the torque table ``dtau[:, j]`` (N m, rows of the
+    controller's torque table) and of the reference measurement ``dz[:, j, :]``, from the
+    switch sample ``k_switch`` on (zero before).  ``design_range``: the payloads the
+    design holds; an estimate outside it (by 1 % of its span) is not adapted."""
+
+    masses: np.ndarray
+    segments: np.ndarray
+    dtau: np.ndarray
+    dz: np.ndarray
+    k_switch: int
+    t_land: float
+    design_range: tuple
+    info: dict = field(default_factory=dict)
+
+
+def stencil(masses, segments, m):
+    """(first member, Lagrange weights) of the interpolation at payload m: up to
+    :data:`STENCIL` consecutive members of the segment that holds m, centred on m's
+    interval as the segment allows.  A segment holds its span and, beyond an end member
+    next to another segment, :data:`EXTRAPOLATION` of the spacing there (an estimate
+    within its error of that member); None where no segment holds m.  The compiled
+    block's own rule (:func:`flexarm.control.kernel.adapt_stencil`)."""
+    w = np.zeros(STENCIL)
+    j0, count = ck.adapt_stencil(np.asarray(masses, float), np.asarray(segments, float),
+                                 float(m), w)
+    return None if count == 0 else (int(j0), w[:count].copy())
+
+
+def _orbit(model, sine, m):
+    try:
+        return ff.periodic_orbit(model.with_params(tip_mass=float(m)), sine)
+    except DesignError:
+        return None
+
+
+def rotation_number(orbit, omega_clamped) -> float:
+    """The first beam mode's Floquet frequency on the orbit over the sine's frequency:
+    the angle of its multiplier pair (the monodromy's eigenvector on the first mode),
+    unwrapped by the mode's hub-held frequency at rest ``omega_clamped``.  An integer is a
+    k:1 internal resonance of the orbit."""
+    n = orbit.z0.size // 2
+    lam, vec = np.linalg.eig(orbit.monodromy)
+    weight = np.abs(vec[0]) + np.abs(vec[n]) / omega_clamped
+    phi = abs(float(np.angle(lam[int(np.argmax(weight))]))) / (2.0 * math.pi)
+    rho0 = omega_clamped * orbit.period / (2.0 * math.pi)
+    k = math.floor(rho0)
+    cands = [k - 1 + phi, k - phi, k + phi, k + 1 - phi, k + 1 + phi]
+    return float(min(cands, key=lambda c: abs(c - rho0)))
+
+
+def _members(model, sine, masses, omega_clamped):
+    """(masses, segments, orbits, rotation numbers) of the plans (module docstring): the
+    members with an orbit, in segments.  A segment ends at a member without an orbit,
+    where the first mode's rotation number crosses an integer between two members (a k:1
+    internal resonance lies between them), and, next to such a crossing (the crossing's
+    interval and one each side), where the midpoint between two members has no orbit."""
+    orbits = [_orbit(model, sine, m) for m in masses]
+    rho = [None if o is None else rotation_number(o, w)
+           for o, w in zip(orbits, omega_clamped, strict=True)]
+    J = len(masses)
+    crossing = [j for j in range(1, J) if rho[j] is not None and rho[j - 1] is not None
+                and math.floor(rho[j]) != math.floor(rho[j - 1])]
+    near = {i for j in crossing for i in (j - 1, j, j + 1) if 1 <= i < J}
+    breaks = set(crossing)
+    for j in sorted(near - breaks):
+        if orbits[j] is not None and orbits[j - 1] is not None and \
+                _orbit(model, sine, 0.5 * (masses[j - 1] + masses[j])) is None:
+            breaks.add(j)
+    out, seg = [], 0
+    for j in range(J):
+        if j > 0 and (j in breaks or orbits[j] is None or orbits[j - 1] is None):
+            seg += 1
+        if orbits[j] is not None:
+            out.append((float(masses[j]), seg, orbits[j], rho[j]))
+    return (np.array([x[0] for x in out]), np.array([x[1] for x in out], np.int64),
+            [x[2] for x in out], [x[3] for x in out])
+
+
+def payload_plans(model, path, sine, masses, tau0, zref0, sensors, t_switch, t_land,
+                  sample_time, design_range, delay=0, torque_limit=None, margin=0.0,
+                  drive=None) -> PayloadPlans:
+    """The plans of the payloads ``masses`` (module docstring) against the nominal
+    tables of the hub ``path`` onto the ``sine``: ``tau0`` the plan's torque table
+    before a computation ``delay`` shifts it, ``zref0`` its reference measurement (the
+    same rows).  The plans' tables have the rows of the controller's torque table,
+    ``rows - delay``."""
+    Ts = float(sample_time)
+    sine = ff.path_from_reference(sine)
+    masses = np.asarray(masses, float)
+    if masses.size > MAX_MEMBERS:
+        raise DesignError(f"payload adaptation: {masses.size} members, more than "
+                          f"{MAX_MEMBERS}")
+    rows = tau0.size
+    ka = round(t_switch / Ts)
+    if not 0 < ka < rows:
+        raise DesignError(f"payload adaptation: the switch at {t_switch:g} s is outside the "
+                          f"tables' {rows * Ts:g} s")
+    w1 = [float(clamped_frequencies(model.with_params(tip_mass=float(m)))[0]) for m in masses]
+    masses, segments, orbits, rho = _members(model, sine, masses, w1)
+    P = round(sine.period / Ts)
+    # the tables from the switch to one period after the landing; past that both the
+    # member's and the nominal tables are periodic (each beam on its orbit), so the
+    # change repeats its last period
+    k_end = min(rows, round(t_land / Ts) + P)
+    nd = model.n_modes + 2
+    dtau = np.zeros((rows, masses.size))
+    dz = np.zeros((rows, masses.size, zref0.shape[1]))
+    iterations = []
+    for j, (m, o) in enumerate(zip(masses, orbits, strict=True)):
+        mj = model.with_params(tip_mass=float(m))
+        pre = ff.inverse_dynamics(mj, path, t_switch + Ts, Ts, torque_limit=None, drive=drive)
+        xa = pre.x[ka]
+        za = np.concatenate([xa[2:nd], xa[nd + 2:]])
+        # before the switch: the nominal path, on the member's own beam
+        dtau[:ka, j] = pre.tau[:ka] - tau0[:ka]
+        dz[:ka, j] = pre.for_controller(sensors, mj).z[:ka] - zref0[:ka]
+        plan = tr.plan_transition([mj], path, sine, t_switch, t_land, [o.state(t_land)],
+                                  f"onto the orbit of {m:g} kg", starts=[za])
+        tab = ff.inverse_dynamics(mj, plan.path, (k_end - ka) * Ts, Ts, z0=za, t0=t_switch,
+                                  torque_limit=torque_limit, margin=margin, drive=drive)
+        dtau[ka:k_end, j] = tab.tau - tau0[ka:k_end]
+        dz[ka:k_end, j] = tab.for_controller(sensors, mj).z - zref0[ka:k_end]
+        for k in range(k_end, rows):
+            dtau[k, j], dz[k, j] = dtau[k - P, j], dz[k - P, j]
+        iterations.append(plan.iterations)
+    # the rows of the controller's torque table: with a computation delay it is read one
+    # sample ahead (rows - delay of them), and the reference's change rides in its columns
+    dtau, dz = dtau[delay:], dz[:rows - delay]
+    info = {"members_kg": [float(m) for m in masses],
+            "segments": [int(s) for s in segments],
+            "rotation_numbers": [float(r) for r in rho],
+            "switch_s": float(t_switch), "land_s": float(t_land),
+            "plan_iterations": iterations}
+    return PayloadPlans(masses, np.asarray(segments, np.int64), dtau, dz, ka, float(t_land),
+                        (float(design_range[0]), float(design_range[1])), info)
