@@ -49,6 +49,8 @@ resonance).  And a payload that changes after the switch (a capture) is not foll
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +71,8 @@ STENCIL = ck.AD_STENCIL
 #: how far past a segment's end member, next to another segment, an estimate is still
 #: that segment's (a fraction of the spacing there)
 EXTRAPOLATION = ck.AD_EXTRAPOLATION
+#: threads that design members at once (the machines have two cores)
+WORKERS = 2
 
 
 @dataclass
@@ -102,6 +106,13 @@ def stencil(masses, segments, m):
     return None if count == 0 else (int(j0), w[:count].copy())
 
 
+def _map(f, items):
+    """[f(x) for x in items] on WORKERS threads: the members are independent, and their
+    beam integrations (the compiled kernels) release the GIL."""
+    with ThreadPoolExecutor(max_workers=max(1, min(WORKERS, os.cpu_count() or 1))) as pool:
+        return list(pool.map(f, items))
+
+
 def _orbit(model, sine, m):
     try:
         return ff.periodic_orbit(model.with_params(tip_mass=float(m)), sine)
@@ -130,7 +141,7 @@ def _members(model, sine, masses, omega_clamped):
     where the first mode's rotation number crosses an integer between two members (a k:1
     internal resonance lies between them), and, next to such a crossing (the crossing's
     interval and one each side), where the midpoint between two members has no orbit."""
-    orbits = [_orbit(model, sine, m) for m in masses]
+    orbits = _map(lambda m: _orbit(model, sine, m), masses)
     rho = [None if o is None else rotation_number(o, w)
            for o, w in zip(orbits, omega_clamped, strict=True)]
     J = len(masses)
@@ -138,10 +149,10 @@ def _members(model, sine, masses, omega_clamped):
                 and math.floor(rho[j]) != math.floor(rho[j - 1])]
     near = {i for j in crossing for i in (j - 1, j, j + 1) if 1 <= i < J}
     breaks = set(crossing)
-    for j in sorted(near - breaks):
-        if orbits[j] is not None and orbits[j - 1] is not None and \
-                _orbit(model, sine, 0.5 * (masses[j - 1] + masses[j])) is None:
-            breaks.add(j)
+    checks = [j for j in sorted(near - breaks)
+              if orbits[j] is not None and orbits[j - 1] is not None]
+    mids = _map(lambda j: _orbit(model, sine, 0.5 * (masses[j - 1] + masses[j])), checks)
+    breaks |= {j for j, o in zip(checks, mids, strict=True) if o is None}
     out, seg = [], 0
     for j in range(J):
         if j > 0 and (j in breaks or orbits[j] is None or orbits[j - 1] is None):
@@ -178,27 +189,33 @@ def payload_plans(model, path, sine, masses, tau0, zref0, sensors, t_switch, t_l
     # member's and the nominal tables are periodic (each beam on its orbit), so the
     # change repeats its last period
     k_end = min(rows, round(t_land / Ts) + P)
-    nd = model.n_modes + 2
-    dtau = np.zeros((rows, masses.size))
-    dz = np.zeros((rows, masses.size, zref0.shape[1]))
-    iterations = []
-    for j, (m, o) in enumerate(zip(masses, orbits, strict=True)):
-        mj = model.with_params(tip_mass=float(m))
+    def member(j):
+        mj = model.with_params(tip_mass=float(masses[j]))
+        nd = mj.n_modes + 2
         pre = ff.inverse_dynamics(mj, path, t_switch + Ts, Ts, torque_limit=None, drive=drive)
         xa = pre.x[ka]
         za = np.concatenate([xa[2:nd], xa[nd + 2:]])
-        # before the switch: the nominal path, on the member's own beam
-        dtau[:ka, j] = pre.tau[:ka] - tau0[:ka]
-        dz[:ka, j] = pre.for_controller(sensors, mj).z[:ka] - zref0[:ka]
-        plan = tr.plan_transition([mj], path, sine, t_switch, t_land, [o.state(t_land)],
-                                  f"onto the orbit of {m:g} kg", starts=[za])
+        plan = tr.plan_transition([mj], path, sine, t_switch, t_land,
+                                  [orbits[j].state(t_land)],
+                                  f"onto the orbit of {masses[j]:g} kg", starts=[za])
         tab = ff.inverse_dynamics(mj, plan.path, (k_end - ka) * Ts, Ts, z0=za, t0=t_switch,
                                   torque_limit=torque_limit, margin=margin, drive=drive)
-        dtau[ka:k_end, j] = tab.tau - tau0[ka:k_end]
-        dz[ka:k_end, j] = tab.for_controller(sensors, mj).z - zref0[ka:k_end]
+        # before the switch the nominal path on the member's own beam, then its plan;
+        # past one period after the landing the change repeats
+        d_tau = np.zeros(rows)
+        d_z = np.zeros((rows, zref0.shape[1]))
+        d_tau[:ka] = pre.tau[:ka] - tau0[:ka]
+        d_z[:ka] = pre.for_controller(sensors, mj).z[:ka] - zref0[:ka]
+        d_tau[ka:k_end] = tab.tau - tau0[ka:k_end]
+        d_z[ka:k_end] = tab.for_controller(sensors, mj).z - zref0[ka:k_end]
         for k in range(k_end, rows):
-            dtau[k, j], dz[k, j] = dtau[k - P, j], dz[k - P, j]
-        iterations.append(plan.iterations)
+            d_tau[k], d_z[k] = d_tau[k - P], d_z[k - P]
+        return d_tau, d_z, plan.iterations
+
+    done = _map(member, range(masses.size))
+    dtau = np.column_stack([d[0] for d in done])
+    dz = np.stack([d[1] for d in done], axis=1)
+    iterations = [d[2] for d in done]
     # the rows of the controller's torque table: with a computation delay it is read one
     # sample ahead (rows - delay of them), and the reference's change rides in its columns
     dtau, dz = dtau[delay:], dz[:rows - delay]

@@ -81,7 +81,7 @@ def _advance(z, k, hstep, n2):
 # One kernel per plant kind, each with its right-hand side inlined at one call site: a
 # branch between kinds inside the stage loop ran 3.5x slower (measured, as for the RK4 of
 # flexarm.arm.kernel).  The steps around the call are the shared inline helpers above.
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def beam_stiffened(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
                    ez, wk, nm, out_z, out_F, out_ddq):
     """RK4 of the beam (q, dq) under the hub path, ``"stiffened"`` (see beam_under_hub)."""
@@ -105,7 +105,7 @@ def beam_stiffened(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, 
             _advance(z, k, hstep, n2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def beam_quadratic(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
                    ez, wk, nm, out_z, out_F, out_ddq):
     """RK4 of the beam (q, dq) under the hub path, the quadratic models."""
@@ -129,7 +129,7 @@ def beam_quadratic(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, 
             _advance(z, k, hstep, n2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def beam_elastica(z0, path, hstep, sp, h, w2, mc, C, pm, pphi, pD, pb, pS, em, et, er, ex,
                   ez, wk, nm, out_z, out_F, out_ddq):
     """RK4 of the beam (q, dq) under the hub path, ``"elastica"`` (see beam_under_hub)."""

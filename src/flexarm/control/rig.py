@@ -1030,7 +1030,9 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
                                  r.sample_time, sensors, payload_range=r.payload_range)
     lo, hi = float(fam.masses[0]), float(fam.masses[-1])
     std0 = 0.25 * (hi - lo)
-    plans = _payload_plans(model, sensors, task, r, fam.masses) if r.adapt_payload else None
+    plans = (_payload_plans(model.params, model.n_modes, model.nonlinearity, sensors, task, r,
+                            tuple(float(m) for m in fam.masses))
+             if r.adapt_payload else None)
     ctrl.configure_payload(fam, float(model.params.tip_mass), std0, payload.MEMORY, plans)
     out = {"family_kg": [float(v) for v in fam.masses],
            "design_range_kg": [float(v) for v in fam.design_range],
@@ -1041,9 +1043,12 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
     return out
 
 
-def _payload_plans(model, sensors, task, rules, masses):
+@functools.lru_cache(maxsize=8)
+def _payload_plans(params, n_modes, nonlinearity, sensors, task, rules, masses):
     """The plans of the payload family (:mod:`flexarm.control.payload_adaptation`):
-    switch at t_join / 2, land one period later, on the controller's own tables."""
+    switch at t_join / 2, land one period later, on the controller's own tables (cached:
+    some ten seconds of design)."""
+    model = ArmModel(params, n_modes, nonlinearity)
     period = 1.0 / task.frequency
     t_join = rules.t_join if rules.t_join is not None else period
     t_switch = round(0.5 * t_join / rules.sample_time) * rules.sample_time
