@@ -4,6 +4,8 @@ compiled block and in step(), and issue 23's targets on rig_sine's run (n = 2, e
 the rig's sensors with their noise and quantisation, E(t) on; the controller's model
 0.2 kg, not told the plant's payload)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -15,6 +17,8 @@ from flexarm.control import payload_adaptation as pa
 from flexarm.control.analysis import clamped_frequencies, measured_closed_loop
 from flexarm.control.rig import RigRules, RigTask
 from flexarm.errors import ConfigError
+from flexarm.io.tomlfile import load_toml
+from flexarm.scenario import build, resolve
 from flexarm.sim.closed_loop_plan import rig_controller
 from flexarm.sim.metrics import run_metrics
 
@@ -23,6 +27,7 @@ MODEL = fa.ArmModel(P, 2)
 E = fa.Disturbance(20.0, 1.0, entry="acceleration")
 TASK = RigTask.sine(2.0, 1.0, 6.0)
 ADAPT = RigRules(identify_payload=True, adapt_payload=True)
+SCEN = Path(fa.__file__).resolve().parents[2] / "scenarios"
 
 
 def test_the_interpolation_is_exact_for_a_cubic_inside_a_segment():
@@ -74,8 +79,13 @@ def test_the_linear_beam_rotates_at_its_clamped_frequency():
 
 
 def test_adaptation_needs_the_identification():
+    """In the API and in a scenario, one line that names the setting."""
     with pytest.raises(ConfigError, match="adapt_payload = true needs"):
         RigRules(adapt_payload=True)
+    raw = load_toml(SCEN / "rig_sine_payload.toml")
+    raw["controller"]["rig"]["identify_payload"] = False
+    with pytest.raises(ConfigError, match=r"^controller\.rig\.adapt_payload = true needs"):
+        build(resolve(raw, SCEN))
 
 
 @pytest.fixture(scope="module")

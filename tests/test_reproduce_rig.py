@@ -128,8 +128,9 @@ PAYLOAD_KEYS = ("payload.sine.max_abs_error_deg", "payload.sine.tip_vibration_mm
 
 @pytest.mark.parametrize("key", PAYLOAD_KEYS)
 def test_payload_keys_exist_and_are_finite(quick_reproduce, key):
-    """Section 8's keys (issue 23): the nominal design on other payloads and through a
-    capture; finite (nothing adapts yet, so they are a baseline, not the targets)."""
+    """Section 8's keys (issue 23): the adaptive design on other payloads and through a
+    capture; finite (the quick run's 2 s are not the targets' window: the long tests
+    check those, tests/test_payload_adaptation.py)."""
     _, m = quick_reproduce
     v = _get(m, key)
     assert isinstance(v, float) and math.isfinite(v), (key, v)
@@ -141,6 +142,12 @@ def test_payload_section_identifies_within_one_percent(quick_reproduce):
     out, m = quick_reproduce
     assert m["payload"]["sine"]["max_estimate_error_at_2s_pct"] <= 1.0
     assert not any(r["out_of_range"] for r in m["payload"]["table"])
+    # adapted at every payload, and the beam far closer to its orbit than without
+    pay = m["payload"]
+    for r, b in zip(pay["table"], pay["table_without_adaptation"], strict=True):
+        assert r["adaptation"] == "adapted"
+        if r["tip_mass_kg"] != 0.2:
+            assert r["tip_vibration_mm"] < 0.1 * b["tip_vibration_mm"], r
     report = (out / "report.md").read_text()
     assert "## 8. The payload the arm is handed" in report and "| 0.15 |" in report
     assert (out / "payload_estimate.png").stat().st_size > 1000

@@ -195,9 +195,15 @@ def payload_plans(model, path, sine, masses, tau0, zref0, sensors, t_switch, t_l
         pre = ff.inverse_dynamics(mj, path, t_switch + Ts, Ts, torque_limit=None, drive=drive)
         xa = pre.x[ka]
         za = np.concatenate([xa[2:nd], xa[nd + 2:]])
+        # the nominal path is the base, and the correction that lands this member's
+        # beam is the least-jerk change of it: a Hermite base between the start's
+        # middle and the sine would swing the hub 24 deg off the nominal path
+        lin = tr.linear_transition([mj], path, sine, t_switch, t_land, base=path,
+                                   starts=[za])
         plan = tr.plan_transition([mj], path, sine, t_switch, t_land,
                                   [orbits[j].state(t_land)],
-                                  f"onto the orbit of {masses[j]:g} kg", starts=[za])
+                                  f"onto the orbit of {masses[j]:g} kg", linear=lin,
+                                  starts=[za])
         tab = ff.inverse_dynamics(mj, plan.path, (k_end - ka) * Ts, Ts, z0=za, t0=t_switch,
                                   torque_limit=torque_limit, margin=margin, drive=drive)
         # before the switch the nominal path on the member's own beam, then its plan;

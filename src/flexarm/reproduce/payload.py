@@ -1,11 +1,10 @@
 """Section 8: the payload the arm is handed (issue 23, ``docs/rig.md``, "Identifying the
 payload online"; ``docs/model.md``, "A payload caught or released").
 
-``rig_sine``'s design for 0.2 kg, told to identify its payload
-(``RigRules(identify_payload=True)``), on plants of other payloads and through a capture.
-The controller is not told the plant's payload.  Nothing adapts to the estimate yet, so
-the hub error and the tip vibration are the nominal design's: the baseline the adaptive
-design is to be measured against.
+``rig_sine``'s design for 0.2 kg, told to identify its payload and adapt to it
+(``RigRules(identify_payload=True, adapt_payload=True)``), on plants of other payloads and
+through a capture, against the same design identifying only.  The controller is not told
+the plant's payload.
 """
 
 from __future__ import annotations
@@ -31,10 +30,41 @@ CAPTURE_QUICK = (1.0, 0.25, 2.0, 0.5)
 DURATION, WINDOW = 6.0, 4.0
 
 
+def _runs(ctrl, model, payloads, duration, window, dist):
+    rows, curves = [], []
+    for m in payloads:
+        plant = FlexiblePlant(model.with_params(tip_mass=m))
+        res = simulate(plant, ctrl, duration, dist)
+        met = run_metrics(res, window, ctrl.reference, with_tip_vibration=True)
+        pay = res.info["payload"]
+        k2 = min(int(round(2.0 / ctrl.sample_time)), pay["estimate_kg"].size - 1)
+        ad = pay.get("adaptation")
+        rows.append({"tip_mass_kg": m, "max_abs_error_deg": met.get("max_abs_error_deg"),
+                     "tip_vibration_mm": met.get("tip_vibration_mm"),
+                     "torque_tv_per_s": met.get("torque_tv_per_s"),
+                     "estimate_at_2s_kg": float(pay["estimate_kg"][k2]),
+                     "estimate_kg": pay["final_kg"], "std_kg": pay["final_std_kg"],
+                     "out_of_range": pay["out_of_range"],
+                     "adaptation": None if ad is None else ad["state"],
+                     "adapted_to_kg": None if ad is None else ad.get("estimate_kg")})
+        curves.append((f"{m:g} kg", res.t, pay["estimate_kg"]))
+    return rows, curves
+
+
+def _worst(rows):
+    off = [r for r in rows if r["tip_mass_kg"] != 0.2]
+    return {"max_abs_error_deg": max(r["max_abs_error_deg"] for r in off),
+            "tip_vibration_mm": max(r["tip_vibration_mm"] for r in off),
+            "max_estimate_error_at_2s_pct": max(
+                100.0 * abs(r["estimate_at_2s_kg"] - r["tip_mass_kg"]) / r["tip_mass_kg"]
+                for r in rows)}
+
+
 def payload_section(out, lines, metrics, settings, quick: bool = False):
     """Section 8 (module docstring): the table, its metrics and a figure; ``quick``: the
-    range's ends and the nominal payload over 2 s, and a capture at 1 s."""
-    duration, window = (2.0, 1.0) if quick else (DURATION, WINDOW)
+    range's ends and the nominal payload over 3 s (errors from 2 s), and a capture at 1 s."""
+    # quick: from 2 s, after the adapted plan has landed (1.5 s)
+    duration, window = (3.0, 2.0) if quick else (DURATION, WINDOW)
     payloads = (0.15, 0.2, 0.25) if quick else PAYLOADS
     model = ArmModel(n_modes=PAPER["n_modes"])
     sensors = SensorSet.rig()
@@ -43,21 +73,11 @@ def payload_section(out, lines, metrics, settings, quick: bool = False):
     cap = CAPTURE_QUICK if quick else CAPTURE
     length = max(duration, cap[2])
     task = RigTask.sine(PAPER["reference_amplitude"], PAPER["reference_frequency"], length)
-    ctrl = rig_controller(model, sensors, task, RigRules(identify_payload=True), "auto")[0]
-    rows, curves = [], []
-    for m in payloads:
-        plant = FlexiblePlant(model.with_params(tip_mass=m))
-        res = simulate(plant, ctrl, duration, dist)
-        met = run_metrics(res, window, ctrl.reference, with_tip_vibration=True)
-        pay = res.info["payload"]
-        k2 = min(int(round(2.0 / ctrl.sample_time)), pay["estimate_kg"].size - 1)
-        rows.append({"tip_mass_kg": m, "max_abs_error_deg": met.get("max_abs_error_deg"),
-                     "tip_vibration_mm": met.get("tip_vibration_mm"),
-                     "torque_tv_per_s": met.get("torque_tv_per_s"),
-                     "estimate_at_2s_kg": float(pay["estimate_kg"][k2]),
-                     "estimate_kg": pay["final_kg"], "std_kg": pay["final_std_kg"],
-                     "out_of_range": pay["out_of_range"]})
-        curves.append((f"{m:g} kg", res.t, pay["estimate_kg"]))
+    plain = rig_controller(model, sensors, task, RigRules(identify_payload=True), "auto")[0]
+    ctrl = rig_controller(model, sensors, task,
+                          RigRules(identify_payload=True, adapt_payload=True), "auto")[0]
+    base, _ = _runs(plain, model, payloads, duration, window, dist)
+    rows, curves = _runs(ctrl, model, payloads, duration, window, dist)
     t_c, m_c, dur_c, win_c = cap
     res = simulate(FlexiblePlant(model), ctrl, dur_c, dist, events=[PayloadChange(t_c, m_c)])
     met = run_metrics(res, dur_c - win_c, ctrl.reference, with_tip_vibration=True)
@@ -69,45 +89,45 @@ def payload_section(out, lines, metrics, settings, quick: bool = False):
                "estimate_kg": res.info["payload"]["final_kg"]}
     curves.append((f"capture 0.2 -> {m_c:g} kg at {t_c:g} s", res.t,
                    res.info["payload"]["estimate_kg"]))
-    off = [r for r in rows if r["tip_mass_kg"] != 0.2]
-    metrics["payload"] = {
-        "sine": {"max_abs_error_deg": max(r["max_abs_error_deg"] for r in off),
-                 "tip_vibration_mm": max(r["tip_vibration_mm"] for r in off),
-                 "max_estimate_error_at_2s_pct": max(
-                     100.0 * abs(r["estimate_at_2s_kg"] - r["tip_mass_kg"]) / r["tip_mass_kg"]
-                     for r in rows)},
-        "table": rows, "window_s": [window, duration], "adaptation": False}
-    metrics["payload"]["capture"] = capture
+    metrics["payload"] = {"sine": _worst(rows), "sine_without_adaptation": _worst(base),
+                          "table": rows, "table_without_adaptation": base,
+                          "window_s": [window, duration], "adaptation": True,
+                          "capture": capture}
     settings["payload"] = {"payloads_kg": list(payloads), "duration_s": duration,
                            "window_start_s": window, "identify_payload": True,
+                           "adapt_payload": True,
                            "capture": {"time_s": t_c, "tip_mass_kg": m_c,
                                        "duration_s": dur_c, "window_s": win_c}}
     plot_compare(curves, out / "payload_estimate.png", "payload estimate [kg]",
                  "The payload identified online from the strain gauge and the accelerometer")
-    _report(lines, rows, capture, window, duration)
+    _report(lines, rows, base, capture, window, duration)
 
 
-def _report(lines, rows, capture, window, duration):
+def _report(lines, rows, base, capture, window, duration):
     """The section's text and table."""
     lines += [
         "## 8. The payload the arm is handed", "",
-        "`rig_sine`'s design for 0.2 kg on plants of other payloads, told to identify its "
+        "`rig_sine`'s design for 0.2 kg on plants of other payloads. It identifies its "
         "payload online (`controller.rig.identify_payload`: the strain gauge and the "
-        "accelerometer against a family of beams under the plan, docs/rig.md, "
-        "\"Identifying the payload online\"). The controller is not told the plant's "
-        "payload, and nothing adapts to the estimate yet: the hub error and the tip "
-        "vibration are the nominal design's, the baseline for issue 23's adaptation. "
+        "accelerometer against a family of beams under the plan) and moves its "
+        "feedforward onto the identified payload's plan (`controller.rig.adapt_payload`: "
+        "the torque follows the estimate from the start, the hub path switches at 0.5 s "
+        "onto a transition that lands that payload's beam on its own orbit; docs/rig.md, "
+        "\"Adapting to the payload\"). The controller is not told the plant's payload. "
         f"Errors over [{window:g}, {duration:g}] s; tip vibration about the plant's own "
-        "orbit.", "",
-        "| plant payload [kg] | estimate at 2 s [kg] | final estimate +- std [kg] | "
-        "hub error [deg] | tip vibration [mm] | torque TV [N m/s] |",
+        "orbit; \"without\": the same design identifying only.", "",
+        "| plant payload [kg] | estimate at 2 s [kg] | adapted to [kg] | "
+        "hub error [deg] (without) | tip vibration [mm] (without) | torque TV [N m/s] |",
         "|---|---|---|---|---|---|"]
-    for r in rows:
+    for r, b in zip(rows, base, strict=True):
         flag = " (out of range)" if r["out_of_range"] else ""
-        lines.append(f"| {r['tip_mass_kg']:g} | {r['estimate_at_2s_kg']:.5f} | "
-                     f"{r['estimate_kg']:.5f} +- {r['std_kg']:.1g}{flag} | "
-                     f"{_fmt(r['max_abs_error_deg'], '.2g')} | "
-                     f"{_fmt(r['tip_vibration_mm'], '.3g')} | "
+        to = (f"{r['adapted_to_kg']:.5f}" if r["adaptation"] == "adapted"
+              else str(r["adaptation"]))
+        lines.append(f"| {r['tip_mass_kg']:g} | {r['estimate_at_2s_kg']:.5f}{flag} | {to} | "
+                     f"{_fmt(r['max_abs_error_deg'], '.2g')} "
+                     f"({_fmt(b['max_abs_error_deg'], '.2g')}) | "
+                     f"{_fmt(r['tip_vibration_mm'], '.3g')} "
+                     f"({_fmt(b['tip_vibration_mm'], '.3g')}) | "
                      f"{_fmt(r['torque_tv_per_s'], '.3g')} |")
     lines.append("")
     t0, t1 = capture["window_s"]
@@ -118,6 +138,7 @@ def _report(lines, rows, capture, window, duration):
         f"Over [{t0:g}, {t1:g}] s: hub error {_fmt(capture['max_abs_error_deg'], '.2g')} "
         f"deg, tip vibration {_fmt(capture['tip_vibration_mm'], '.3g')} mm. The "
         "identifier's family assumes the payload since the start, so its estimate after "
-        f"a capture ({capture['estimate_kg']:.4f} kg) is not the new payload's: "
-        "restarting it at a capture is not built yet.", ""]
+        f"a capture ({capture['estimate_kg']:.4f} kg) is not the new payload's, and the "
+        "plan it switched to is the old payload's: following a capture is not built "
+        "yet.", ""]
     lines += ["![payload estimate](payload_estimate.png)", ""]
