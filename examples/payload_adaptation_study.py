@@ -1,7 +1,8 @@
 """Issue 23's adaptation, measured before it is built into the controller.
 
     python examples/payload_adaptation_study.py [exact] [sensitivity] [interpolation]
-                                                [gap] [damping] [--json FILE]
+                                                [gap] [damping] [model_errors]
+                                                [--json FILE]
 
 ``rig_sine``'s servo design for 0.2 kg (n = 2, elastica, the rig's sensors with noise and
 quantisation, seed 0, E(t) = 20 sin t), run for 6 s on plants of other payloads; hub error
@@ -17,6 +18,9 @@ The question each case answers (docs/rig.md, "Adapting to the payload: what was 
 * ``interpolation``: plans of neighbouring payloads interpolated (linear at 2.5 g,
   cubic at 12.5 g, linear at 12.5 g) against the exact plan;
 * ``gap``: the payloads near the 3:1 internal resonance that have no periodic orbit;
+* ``model_errors``: the built-in adaptation (``RigRules(identify_payload=True,
+  adapt_payload=True)``) and the nominal design on plants whose gear or beam is off the
+  controller's model;
 * ``damping``: a study feedback that damps what the switch leaves, through the hub: the
   joint reference shifted by a band-pass of the root strain's change over one period
   (``Comb``; the change of a periodic orbit over a period is zero, so only the free
@@ -153,7 +157,7 @@ def run(ctrl, plant_mass):
 def main(argv):
     out = {}
     cases = [a for a in argv if not a.startswith("--")] or [
-        "exact", "sensitivity", "interpolation", "gap", "damping"]
+        "exact", "sensitivity", "interpolation", "gap", "damping", "model_errors"]
     ctrl = _controller()
 
     def show(label, row):
@@ -194,6 +198,23 @@ def main(argv):
             row = run(c, m)
             row["peak_shift_rad"] = c.peak
             show(f"damping g = {g:g} on {m:g} kg, tables of {mh:g} kg", row)
+    if "model_errors" in cases:
+        adaptive = rig_controller(MODEL, SENSORS, TASK,
+                                  RigRules(identify_payload=True, adapt_payload=True),
+                                  "servo")[0]
+        P = fa.TABLE_I
+        for key, factor in (("gear_stiffness", 1.1), ("bending_stiffness", 1.01)):
+            ch = {key: factor * getattr(P, key)}
+            for m in (0.2, 0.25):
+                for label, c in (("adapted", adaptive), ("nominal", ctrl)):
+                    plant = fa.ArmModel(P.replace(tip_mass=m, **ch), 2)
+                    res = fa.simulate(fa.FlexiblePlant(plant), c, 6.0, E)
+                    met = run_metrics(res, 4.0, c.reference, with_tip_vibration=True)
+                    ad = res.info.get("payload", {}).get("adaptation", {})
+                    show(f"{label} {key} x{factor:g} {m:g} kg",
+                         {"max_abs_error_deg": met.get("max_abs_error_deg"),
+                          "tip_vibration_mm": met.get("tip_vibration_mm"),
+                          "estimate_kg": ad.get("estimate_kg")})
     if "--json" in argv:
         with open(argv[argv.index("--json") + 1], "w") as f:
             json.dump(out, f, indent=1)

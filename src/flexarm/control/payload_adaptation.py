@@ -1,49 +1,51 @@
-r"""The feedforward moved onto the identified payload's orbit (issue 23, item 2): a
-family of plans, one per payload, and the switch to the estimate's interpolated plan.
+r"""The feedforward moved onto the identified payload's plan (issue 23, item 2): a plan
+per payload of the identification's family, interpolated at the estimate by the compiled
+block.
 
-**Why a switch and not a gradual change.**  An off-nominal beam that follows the nominal
-start lands off its own periodic orbit and rings about it for as long as its structural
-damping allows: 14 mm at 0.15 kg, 171 mm at 0.25 kg (docs/rig.md).  The servo does not
-damp the beam, and the orbit is the beam's response to the exact sine, so what has to
-change is the hub's path *before* the beam reaches the orbit: a transition planned from
-that payload's beam onto its own orbit.  Once the hub is on the sine nothing more is to be
-gained from the feedforward (the internal model already holds the hub there).
+**What has to change.**  The servo holds the hub on the sine at any payload of the range,
+and the beam's periodic orbit is its response to that exact sine, so the orbit needs no
+new feedforward.  What leaves an off-nominal beam ringing about it (14 mm at 0.15 kg,
+171 mm at 0.25 kg, undamped: docs/rig.md) is the start, planned to land the *nominal*
+beam on its orbit.  So the hub path must change before the beam reaches the orbit, and
+the torque all along.
 
-**The plan of one payload m** (:func:`payload_plans`): its beam at the switch t_a, under
-the nominal start from rest (what the plant's beam does while the estimate forms); the
-minimum-jerk transition on [t_a, t_b] from that state onto m's periodic orbit at t_b
-(:func:`flexarm.control.transition.plan_transition` with ``starts``); the exact inverse
-dynamics of that path on m's model from t_a.  The controller's tables change by the
-plan's torque and reference measurement minus the nominal ones from the switch on.
+**The plan of one payload m** (:func:`payload_plans`):
 
-**Rules.**  t_a = t_join / 2 (0.5 s for the paper's sine): the estimate is within 0.2 % by
-0.25 s (docs/rig.md), and the earlier the switch, the less the plant's beam has drifted
-from the member's (the nominal start's tracking error off nominal).  t_b = t_a + one
-period: the transition is as long as the start's own, the gentlest a period allows.
+* before the switch t_a, the nominal path's exact inverse dynamics on m's own beam
+  (the torque that payload needs on the path the hub follows);
+* at t_a, m's beam state on that path, and on [t_a, t_b] the least-jerk change of the
+  nominal path that lands that beam on m's own periodic orbit at t_b
+  (:func:`flexarm.control.transition.plan_transition` with ``starts``, the nominal path
+  its base);
+* after t_b the exact sine, on m's orbit.
 
-**The members and their interpolation.**  The identification's family
-(:func:`flexarm.control.payload.payload_family`, 13 payloads 12.5 g apart for Table I) is
-the plans' too.  Between members the tables are interpolated by Lagrange over up to four
-consecutive members around the estimate (:func:`stencil`): measured on 0.15625 kg, the
-linear interpolation at 12.5 g left 0.63 mm of tip vibration where the exact plan leaves
-0.09 mm; the cubic one 0.10 mm (``examples/payload_adaptation_study.py``).
+The controller's tables change by the plan's torque and reference measurement less the
+nominal ones.  Before the switch the interpolation weights follow the estimate at every
+sample; at t_a they are latched and the identifier stops (its family follows the nominal
+path, which the hub then leaves).
 
-**The 3:1 band.**  Near the internal resonance of the orbit (about 0.24 kg for Table I)
-the periodic orbit is not found (Newton from the linear orbit fails at 0.239, 0.242-0.244
-and 0.246 kg on a 1 g grid) and, where found, moves 20 mm per gram of payload.  Each
-interval between members is checked at its midpoint; where a member or a midpoint has no
-orbit the members on either side belong to different *segments*, and no stencil crosses
-between them.  An estimate between two segments is not adapted, and says so.
+**Rules.**  t_a = t_join / 2 (0.5 s for the paper's sine: the estimate is within 0.2 %
+by 0.25 s), t_b = t_a + one period (the gentlest landing a period allows).  Between
+members, Lagrange over up to :data:`STENCIL` consecutive members (measured on 0.15625 kg:
+linear interpolation at 12.5 g left 0.63 mm where the exact plan leaves 0.09 mm, cubic
+0.10 mm; ``examples/payload_adaptation_study.py``).
 
-**Stability.**  The switch changes the feedforward tables only: exogenous signals of the
-loop, once, at t_a.  The feedback (the servo, whose gains are fixed and whose loop S3
-keeps stable over the design range) is the same before and after, so the loop is stable
-for every frozen estimate exactly when the fixed loop is stable on that plant
-(``tests/test_payload_adaptation.py`` checks it on n = 2, 4 and 8 plants over the range).
+**The internal resonance.**  Near a k:1 internal resonance of the orbit (3:1 near 0.24 kg
+for Table I) the orbit moves fast with the payload (20 mm per gram at 0.25 kg) and Newton
+finds none at some payloads.  The members are split into segments where the first mode's
+:func:`rotation_number` crosses an integer, and, next to such a crossing, where the orbit
+between two members is not found; no interpolation crosses a segment
+(:func:`stencil`), and an estimate between segments is not adapted.
 
-**What it cannot do.**  A plan is only as good as the estimate: 0.3 g off at 0.15 kg
-leaves 0.27 mm, 0.1 g off at 0.25 kg leaves 2 mm (the orbit's sensitivity near the
-resonance).  And a payload that changes after the switch (a capture) is not followed.
+**Stability.**  The adaptation scales columns of the loop's exogenous tables; the feedback
+is the nominal servo's, unchanged.  The loop is therefore stable for every frozen
+estimate exactly where the fixed loop is (``tests/test_payload_adaptation.py``: n = 2, 4
+and 8 plants over the range).
+
+**Measured** on ``rig_sine`` (docs/rig.md, "Adapting to the payload"): hub 0.00016-0.00019
+deg and tip vibration about the plant's own orbit 0.0075-0.076 mm over [4, 6] s at
+0.15-0.25 kg, against 0.0004-0.0022 deg and 3-171 mm identifying only.  Not followed: a
+payload that changes after the switch (a capture).
 """
 
 from __future__ import annotations
