@@ -338,15 +338,15 @@ GP_D0, GP_DN, GP_Z0, GP_ZN, GP_MENC, GP_STILL_N, GP_TS, GP_FTRUST = range(10, 18
 # the channels (each member's columns: its torque change, then its reference
 # measurement's change per channel), the design range, and from GP_AD_MASS and GP_AD_SEG
 # the members' payloads and segments (AD_MAX slots each)
-AD_MAX = 32
+AD_MAX = 64
 (GP_AD_N, GP_AD_K, GP_AD_COL, GP_AD_NZ, GP_AD_LO, GP_AD_HI) = range(30, 36)
 GP_AD_MASS = 36
 GP_AD_SEG = GP_AD_MASS + AD_MAX
 GP_SIZE = GP_AD_SEG + AD_MAX
 #: members per interpolation of the plans (Lagrange, cubic), and how far past a segment's
 #: end member next to another segment an estimate is still that segment's (a fraction of
-#: the spacing there: the estimate errs by some 0.1 g near the resonance, the spacing is
-#: 12.5 g)
+#: the spacing there: the estimate errs by 0.01-0.06 g near the resonance, the spacing is
+#: 3.1 g for Table I)
 AD_STENCIL = 4
 AD_EXTRAPOLATION = 0.25
 # per-channel gate memory, gs[i, GS_*]

@@ -25,10 +25,12 @@ sample; at t_a they are latched and the identifier stops (its family follows the
 path, which the hub then leaves).
 
 **Rules.**  t_a = t_join / 2 (0.5 s for the paper's sine: the estimate is within 0.2 %
-by 0.25 s), t_b = t_a + one period (the gentlest landing a period allows).  Between
-members, Lagrange over up to :data:`STENCIL` consecutive members (measured on 0.15625 kg:
-linear interpolation at 12.5 g left 0.63 mm where the exact plan leaves 0.09 mm, cubic
-0.10 mm; ``examples/payload_adaptation_study.py``).
+by 0.25 s), t_b = t_a + one period (the gentlest landing a period allows).  The members
+are the identification family's payloads refined :data:`REFINEMENT` times (3.125 g for
+Table I); between them, Lagrange over up to :data:`STENCIL` consecutive members
+(measured on 0.15625 kg: linear interpolation at 12.5 g left 0.63 mm where the exact
+plan leaves 0.09 mm, cubic 0.10 mm, ``examples/payload_adaptation_study.py``; cubic at
+12.5 g still left 0.87 mm at 0.22 kg, near the resonance, and 0.096 mm at 3.125 g).
 
 **The internal resonance.**  Near a k:1 internal resonance of the orbit (3:1 near 0.24 kg
 for Table I) the orbit moves fast with the payload (20 mm per gram at 0.25 kg) and Newton
@@ -63,7 +65,7 @@ from . import kernel as ck
 from . import transition as tr
 from .analysis import clamped_frequencies
 
-__all__ = ["PayloadPlans", "payload_plans", "stencil", "MAX_MEMBERS", "STENCIL",
+__all__ = ["PayloadPlans", "payload_plans", "stencil", "MAX_MEMBERS", "STENCIL", "REFINEMENT",
            "EXTRAPOLATION", "rotation_number"]
 
 #: the most members a controller's plans may have (the compiled block's slots)
@@ -73,6 +75,10 @@ STENCIL = ck.AD_STENCIL
 #: how far past a segment's end member, next to another segment, an estimate is still
 #: that segment's (a fraction of the spacing there)
 EXTRAPOLATION = ck.AD_EXTRAPOLATION
+#: the plans' members: the identification family's spacing divided by this (measured
+#: between members, at 0.22 kg: 0.87 mm of tip vibration at the family's 12.5 g, 0.16 mm
+#: at 6.25 g, 0.096 mm at 3.125 g; at the members themselves 0.03 mm)
+REFINEMENT = 4
 #: threads that design members at once (the machines have two cores)
 WORKERS = 2
 
@@ -139,7 +145,8 @@ def rotation_number(orbit, omega_clamped) -> float:
 
 def _members(model, sine, masses, omega_clamped):
     """(masses, segments, orbits, rotation numbers) of the plans (module docstring): the
-    members with an orbit, in segments.  A segment ends at a member without an orbit,
+    members with an orbit whose neighbours have one too, in segments.  A segment ends at
+    a member left out,
     where the first mode's rotation number crosses an integer between two members (a k:1
     internal resonance lies between them), and, next to such a crossing (the crossing's
     interval and one each side), where the midpoint between two members has no orbit."""
@@ -155,11 +162,16 @@ def _members(model, sine, masses, omega_clamped):
               if orbits[j] is not None and orbits[j - 1] is not None]
     mids = _map(lambda j: _orbit(model, sine, 0.5 * (masses[j - 1] + masses[j])), checks)
     breaks |= {j for j, o in zip(checks, mids, strict=True) if o is None}
+    # a member next to one without an orbit sits at a fold of the orbit's branch, where
+    # the orbit moves without bound with the payload: it is left out (measured at 0.25 kg:
+    # with 0.246875 kg in the stencil 0.12 mm of tip vibration)
+    usable = [o is not None and (j == 0 or orbits[j - 1] is not None)
+              and (j == J - 1 or orbits[j + 1] is not None) for j, o in enumerate(orbits)]
     out, seg = [], 0
     for j in range(J):
-        if j > 0 and (j in breaks or orbits[j] is None or orbits[j - 1] is None):
+        if j > 0 and (j in breaks or not usable[j] or not usable[j - 1]):
             seg += 1
-        if orbits[j] is not None:
+        if usable[j]:
             out.append((float(masses[j]), seg, orbits[j], rho[j]))
     return (np.array([x[0] for x in out]), np.array([x[1] for x in out], np.int64),
             [x[2] for x in out], [x[3] for x in out])

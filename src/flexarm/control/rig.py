@@ -1030,9 +1030,11 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
                                  r.sample_time, sensors, payload_range=r.payload_range)
     lo, hi = float(fam.masses[0]), float(fam.masses[-1])
     std0 = 0.25 * (hi - lo)
-    plans = (_payload_plans(model.params, model.n_modes, model.nonlinearity, sensors, task, r,
-                            tuple(float(m) for m in fam.masses))
-             if r.adapt_payload else None)
+    plans = None
+    if r.adapt_payload:
+        k = payload_adaptation.REFINEMENT * (fam.masses.size - 1) + 1
+        plans = _payload_plans(model.params, model.n_modes, model.nonlinearity, sensors, task,
+                               r, tuple(float(m) for m in np.linspace(lo, hi, k)))
     ctrl.configure_payload(fam, float(model.params.tip_mass), std0, payload.MEMORY, plans)
     out = {"family_kg": [float(v) for v in fam.masses],
            "design_range_kg": [float(v) for v in fam.design_range],
