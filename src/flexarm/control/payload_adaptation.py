@@ -44,10 +44,12 @@ is the nominal servo's, unchanged.  The loop is therefore stable for every froze
 estimate exactly where the fixed loop is (``tests/test_payload_adaptation.py``: n = 2, 4
 and 8 plants over the range).
 
-**Measured** on ``rig_sine`` (docs/rig.md, "Adapting to the payload"): hub 0.00016-0.00019
-deg and tip vibration about the plant's own orbit 0.0075-0.076 mm over [4, 6] s at
-0.15-0.25 kg, against 0.0004-0.0022 deg and 3-171 mm identifying only.  Not followed: a
-payload that changes after the switch (a capture).
+**Measured** on ``rig_sine`` (docs/rig.md, "Adapting to the payload"): hub 0.00015-0.00023
+deg and tip vibration about the plant's own orbit 0.004-0.097 mm over [4, 6] s from 0.15
+to 0.225 kg, 0.1001 mm at 0.25 kg, against 0.0004-0.0022 deg and 3-171 mm identifying
+only; 0.67-0.86 mm at 0.23-0.235 kg, next to the resonance, and not adapted in the band
+between segments (0.24-0.245 kg).  Not followed: a payload that changes after the switch
+(a capture).
 """
 
 from __future__ import annotations
