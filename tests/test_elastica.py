@@ -342,6 +342,7 @@ def _sympy_model(n):
 
 
 @pytest.mark.slow
+@pytest.mark.long          # ~16 s of sympy: make test-long
 def test_accelerations_match_sympy_lagrange():
     """ArmModel.accelerations ("elastica", n = 1) vs Lagrange's equations derived by sympy
     from the inertial positions (see _sympy_model), damping, payload inertia and both

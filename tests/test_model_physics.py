@@ -370,7 +370,10 @@ def _sympy_accelerations(model):
 DISPLACEMENT_MODELS = tuple(nl for nl in NONLINEARITIES if nl != "elastica")
 
 
-@pytest.mark.parametrize("nonlinearity", DISPLACEMENT_MODELS)
+# "stiffened" is ~14 s of sympy: make test-long
+@pytest.mark.parametrize("nonlinearity", [
+    pytest.param(nl, marks=pytest.mark.long) if nl == "stiffened" else nl
+    for nl in DISPLACEMENT_MODELS])
 def test_equations_of_motion_match_sympy_lagrange(nonlinearity):
     """ArmModel.accelerations vs Lagrange's equations derived by sympy from eq. (4)-(5).
 

@@ -82,6 +82,9 @@ def test_adaptation_needs_the_identification():
     """In the API and in a scenario, one line that names the setting."""
     with pytest.raises(ConfigError, match="adapt_payload = true needs"):
         RigRules(adapt_payload=True)
+    for bad in (0, 6, 2.0, True):
+        with pytest.raises(ConfigError, match=r"^controller\.rig\.adapt_refinement = .* 1 to 5"):
+            RigRules(adapt_refinement=bad)
     raw = load_toml(SCEN / "rig_sine_payload.toml")
     raw["controller"]["rig"]["identify_payload"] = False
     with pytest.raises(ConfigError, match=r"^controller\.rig\.adapt_payload = true needs"):

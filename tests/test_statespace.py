@@ -67,9 +67,9 @@ def test_output_rows_are_the_model_outputs(nl):
     assert D[4, 0] == 0  # the motor torque reaches the tip only through the gear spring
 
 
-# "stiffened" is ~14 s (its readable link): make test-long
-@pytest.mark.parametrize("nl", ["elastica", pytest.param("stiffened", marks=pytest.mark.long),
-                                "paper"])
+# "stiffened" (~14 s, its readable link) and "elastica" (~11 s): make test-long
+@pytest.mark.parametrize("nl", [pytest.param("elastica", marks=pytest.mark.long),
+                                pytest.param("stiffened", marks=pytest.mark.long), "paper"])
 def test_tip_acceleration_is_the_second_derivative_of_the_tip_motion(nl):
     """Nonlinear: on a DOP853 trajectory (rtol 1e-12) of a large, fast motion (hub to
     17 rad/s, tip deflected by 25 cm, peak tip acceleration 96 m/s^2), the accelerometer

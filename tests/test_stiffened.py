@@ -656,6 +656,7 @@ def test_accelerations_match_sympy_lagrange(n):
 
 
 # --- energy -----------------------------------------------------------------------------
+@pytest.mark.long          # ~18 s of DOP853 on the readable link: make test-long
 def test_energy_conserved_dop853():
     """Undamped, unforced, soft drive, n = 2: tip deflected 15 cm along mode 1 (plus 1.5 cm
     the other way along mode 2) and the hub turning at 6 rad/s; E(t) constant over 10 s with

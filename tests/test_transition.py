@@ -95,6 +95,7 @@ def test_linear_plan_leaves_the_design_payloads_at_rest_by_an_independent_integr
         assert tr._tip_amplitude(m, z) < 1e-9
 
 
+@pytest.mark.long          # ~15 s of DOP853 at rtol 1e-11: make test-long
 def test_a_transition_from_a_ringing_beam_stills_it_by_an_independent_integration():
     """A transition that starts with the beams already moving (``starts``: each design
     model's (q, dq) at ta, here ringing at 20-40 mm of tip) ends them at rest: integrated

@@ -175,6 +175,7 @@ RIG_KEYS = {
     # identify the payload online (flexarm.control.payload; a sine task)
     "identify_payload": (_BOOL, False, None, None),
     "adapt_payload": (_BOOL, False, None, None),
+    "adapt_refinement": (_INT, 4, 1, 5),
     "plan": (_STR, "closed_loop", PLANS, None),
     "gear_min": (_NUM, 0.7, 0.0, 1.0),
     "gear_max": (_NUM, 1.5, 1.0, 1e3),
@@ -695,6 +696,7 @@ def _rig(c, ref, duration, cmodel, sensor):
                      gear_range=(r["gear_min"], r["gear_max"]),
                      friction_max=r["friction_max"], identify_payload=r["identify_payload"],
                      adapt_payload=r["adapt_payload"],
+                     adapt_refinement=r["adapt_refinement"],
                      stiffness_curve=(None if r["stiffness_curve"] == "linear"
                                       else tuple(r["stiffness_curve"])))
     controller, _ = rig_controller(cmodel, sensor, task, rules, c["feedback"], r["plan"])

@@ -247,7 +247,10 @@ class RigRules:
     ``identify_payload``: identify the payload online from the strain gauge and the
     accelerometer (:mod:`flexarm.control.payload`; a sine task; the estimate is
     recorded); ``adapt_payload``: with it, move the feedforward onto the identified
-    payload's plan at t_join / 2 (:mod:`flexarm.control.payload_adaptation`).
+    payload's plan at t_join / 2 (:mod:`flexarm.control.payload_adaptation`), on a grid
+    of plans ``adapt_refinement`` times finer than the identification family (4: some
+    30 s of design for Table I; 1: 10 s, and up to 0.87 mm of tip vibration between
+    members near the 3:1 resonance).
     """
 
     sample_time: float = 1e-3
@@ -274,8 +277,16 @@ class RigRules:
     stiffness_curve: tuple | None = None
     identify_payload: bool = False
     adapt_payload: bool = False
+    adapt_refinement: int = payload_adaptation.REFINEMENT
 
     def __post_init__(self):
+        r = self.adapt_refinement
+        if not (isinstance(r, int) and not isinstance(r, bool)
+                and 1 <= r <= payload_adaptation.MAX_REFINEMENT):
+            raise ConfigError(f"controller.rig.adapt_refinement = {r!r} is out of range: an "
+                              f"integer from 1 to {payload_adaptation.MAX_REFINEMENT} (the "
+                              "plans' grid, the identification family's spacing divided by "
+                              "it)")
         if self.adapt_payload and not self.identify_payload:
             raise ConfigError("controller.rig.adapt_payload = true needs "
                               "controller.rig.identify_payload = true: it adapts to the "
@@ -1032,7 +1043,7 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
     std0 = 0.25 * (hi - lo)
     plans = None
     if r.adapt_payload:
-        k = payload_adaptation.REFINEMENT * (fam.masses.size - 1) + 1
+        k = r.adapt_refinement * (fam.masses.size - 1) + 1
         plans = _payload_plans(model.params, model.n_modes, model.nonlinearity, sensors, task,
                                r, tuple(float(m) for m in np.linspace(lo, hi, k)))
     ctrl.configure_payload(fam, float(model.params.tip_mass), std0, payload.MEMORY, plans)

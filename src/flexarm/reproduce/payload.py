@@ -74,8 +74,13 @@ def payload_section(out, lines, metrics, settings, quick: bool = False):
     length = max(duration, cap[2])
     task = RigTask.sine(PAPER["reference_amplitude"], PAPER["reference_frequency"], length)
     plain = rig_controller(model, sensors, task, RigRules(identify_payload=True), "auto")[0]
+    # a quick run designs its plans on the identification family's own grid (13 plans
+    # instead of 49: a third of the design time, and between members near the resonance
+    # up to 0.87 mm of tip vibration; docs/rig.md)
+    refinement = 1 if quick else RigRules().adapt_refinement
     ctrl = rig_controller(model, sensors, task,
-                          RigRules(identify_payload=True, adapt_payload=True), "auto")[0]
+                          RigRules(identify_payload=True, adapt_payload=True,
+                                   adapt_refinement=refinement), "auto")[0]
     base, _ = _runs(plain, model, payloads, duration, window, dist)
     rows, curves = _runs(ctrl, model, payloads, duration, window, dist)
     t_c, m_c, dur_c, win_c = cap
@@ -95,7 +100,7 @@ def payload_section(out, lines, metrics, settings, quick: bool = False):
                           "capture": capture}
     settings["payload"] = {"payloads_kg": list(payloads), "duration_s": duration,
                            "window_start_s": window, "identify_payload": True,
-                           "adapt_payload": True,
+                           "adapt_payload": True, "adapt_refinement": refinement,
                            "capture": {"time_s": t_c, "tip_mass_kg": m_c,
                                        "duration_s": dur_c, "window_s": win_c}}
     plot_compare(curves, out / "payload_estimate.png", "payload estimate [kg]",
