@@ -131,7 +131,7 @@ def _report(lines, rows, base, capture, window, duration):
         lines.append(f"| {r['tip_mass_kg']:g} | {r['estimate_at_2s_kg']:.5f}{flag} | {to} | "
                      f"{_fmt(r['max_abs_error_deg'], '.2g')} "
                      f"({_fmt(b['max_abs_error_deg'], '.2g')}) | "
-                     f"{_fmt(r['tip_vibration_mm'], '.3g')} "
+                     f"{_fmt(r['tip_vibration_mm'], '.4g')} "
                      f"({_fmt(b['tip_vibration_mm'], '.3g')}) | "
                      f"{_fmt(r['torque_tv_per_s'], '.3g')} |")
     lines.append("")
@@ -142,8 +142,8 @@ def _report(lines, rows, base, capture, window, duration):
         f"{capture['kinetic_energy_J'][0]:.1f} -> {capture['kinetic_energy_J'][1]:.1f} J). "
         f"Over [{t0:g}, {t1:g}] s: hub error {_fmt(capture['max_abs_error_deg'], '.2g')} "
         f"deg, tip vibration {_fmt(capture['tip_vibration_mm'], '.3g')} mm. The "
-        "identifier's family assumes the payload since the start, so its estimate after "
-        f"a capture ({capture['estimate_kg']:.4f} kg) is not the new payload's, and the "
-        "plan it switched to is the old payload's: following a capture is not built "
-        "yet.", ""]
+        "identifier stopped at the switch (its family follows the nominal path), so its "
+        f"estimate ({capture['estimate_kg']:.4f} kg) is the old payload's, and so is the "
+        "plan it switched to: following a capture is not built yet (docs/rig.md, "
+        "\"Adapting to the payload\").", ""]
     lines += ["![payload estimate](payload_estimate.png)", ""]
