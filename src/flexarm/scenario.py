@@ -34,6 +34,7 @@ from .control import (
 )
 from .control.design import RIG_TORQUE_LIMIT
 from .control.lti import LinearController
+from .control.payload_adaptation import MAX_REFINEMENT, REFINEMENT
 from .control.references import read_csv_columns, sequence_legs
 from .control.rig import (
     FEEDBACKS,
@@ -175,7 +176,7 @@ RIG_KEYS = {
     # identify the payload online (flexarm.control.payload; a sine task)
     "identify_payload": (_BOOL, False, None, None),
     "adapt_payload": (_BOOL, False, None, None),
-    "adapt_refinement": (_INT, 4, 1, 5),
+    "adapt_refinement": (_INT, REFINEMENT, 1, MAX_REFINEMENT),
     "plan": (_STR, "closed_loop", PLANS, None),
     "gear_min": (_NUM, 0.7, 0.0, 1.0),
     "gear_max": (_NUM, 1.5, 1.0, 1e3),

@@ -435,6 +435,7 @@ def payload_std(P, r2, nn):
     return np.sqrt(P * max(1.0, s2))
 
 
+@njit(cache=True)
 def payload_outside(m, lo, hi, std):
     """Whether a payload fit m lies outside the design's range [lo, hi] by more than 1 %
     of its span and three standard deviations (flexarm.control.payload)."""
@@ -540,14 +541,13 @@ def adapt_select(gpar, st, final):
     """The plans' members and weights at the identifier's fit now
     (flexarm.control.payload_adaptation): before the switch they follow the fit, and
     keep their last values where it cannot be interpolated; at the switch (``final``)
-    they are kept for good, or, with the fit outside the design range (by 1 % of its
-    span) or between segments, dropped (the nominal tables go on)."""
+    they are kept for good, or, with the fit outside the design range (the identifier's
+    own test, :func:`payload_outside`) or between segments, dropped (the nominal tables
+    go on)."""
     m = st[ST_PAY_M]
-    lo = gpar[GP_AD_LO]
-    hi = gpar[GP_AD_HI]
-    tol = 0.01 * (hi - lo)
     count = 0
-    outside = m < lo - tol or m > hi + tol
+    outside = payload_outside(m, gpar[GP_AD_LO], gpar[GP_AD_HI],
+                              payload_std(st[ST_PAY_P], st[ST_PAY_R2], st[ST_PAY_NN]))
     if not outside:
         n = int(gpar[GP_AD_N])
         j0, count = adapt_stencil(gpar[GP_AD_MASS:GP_AD_MASS + n],

@@ -92,9 +92,11 @@ WORKERS = 2
 class PayloadPlans:
     """Per member j: payload ``masses[j]`` (kg), ``segments[j]`` (members of one segment
     interpolate together), the change of the torque table ``dtau[:, j]`` (N m, rows of the
-    controller's torque table) and of the reference measurement ``dz[:, j, :]``, from the
-    switch sample ``k_switch`` on (zero before).  ``design_range``: the payloads the
-    design holds; an estimate outside it (by 1 % of its span) is not adapted."""
+    controller's torque table) and of the reference measurement ``dz[:, j, :]`` against
+    the nominal tables: before the switch sample ``k_switch`` the member's torque on the
+    nominal path, from it the member's own plan.  ``design_range``: the payloads the
+    design holds; an estimate outside it (the identifier's out-of-range test) is not
+    adapted."""
 
     masses: np.ndarray
     segments: np.ndarray
@@ -151,10 +153,10 @@ def rotation_number(orbit, omega_clamped) -> float:
 def _members(model, sine, masses, omega_clamped):
     """(masses, segments, orbits, rotation numbers) of the plans (module docstring): the
     members with an orbit whose neighbours have one too, in segments.  A segment ends at
-    a member left out,
-    where the first mode's rotation number crosses an integer between two members (a k:1
-    internal resonance lies between them), and, next to such a crossing (the crossing's
-    interval and one each side), where the midpoint between two members has no orbit."""
+    a member left out, where the first mode's rotation number crosses an integer between
+    two members (a k:1 internal resonance lies between them), and, next to such a crossing
+    (the crossing's interval and one each side), where the midpoint between two members
+    has no orbit."""
     orbits = _map(lambda m: _orbit(model, sine, m), masses)
     rho = [None if o is None else rotation_number(o, w)
            for o, w in zip(orbits, omega_clamped, strict=True)]
@@ -233,8 +235,8 @@ def payload_plans(model, path, sine, masses, tau0, zref0, sensors, t_switch, t_l
         d_z[:ka] = pre.for_controller(sensors, mj).z[:ka] - zref0[:ka]
         d_tau[ka:k_end] = tab.tau - tau0[ka:k_end]
         d_z[ka:k_end] = tab.for_controller(sensors, mj).z - zref0[ka:k_end]
-        for k in range(k_end, rows):
-            d_tau[k], d_z[k] = d_tau[k - P], d_z[k - P]
+        rep = k_end - P + (np.arange(k_end, rows) - k_end) % P
+        d_tau[k_end:], d_z[k_end:] = d_tau[rep], d_z[rep]
         return d_tau, d_z, plan.iterations
 
     done = _map(member, range(masses.size))

@@ -411,8 +411,7 @@ def _tables(model, path, task: RigTask, rules: RigRules, margin):
             # plan's residual beam motion (<= 1 um at the tip), which does not repeat, and
             # each wrap kicks the loop by its change over a period (measured: the sine's
             # hub error at 0.15 kg 0.00209 -> 0.00215 deg)
-            t_join = rules.t_join if rules.t_join is not None else period
-            length = min(task.duration, t_join + 2.0 * period) + Ts
+            length = min(task.duration, _t_join(task, rules) + 2.0 * period) + Ts
         t_ref = Ts * np.arange(round(length / Ts) + 1)
         ref = PlannedReference.from_path(path, t_ref, "start from rest onto the sine",
                                          sine=task.sine_reference)
@@ -435,6 +434,12 @@ def _tables(model, path, task: RigTask, rules: RigRules, margin):
         ref = replace(ref, planned_tip=np.asarray(model.tip_deflection(tab.x)),
                       planned_dt=Ts)
     return tab, ref
+
+
+def _t_join(task: RigTask, rules: RigRules) -> float:
+    """The sine's start joins the sine after this (s): ``rules.t_join``, by rule one
+    period."""
+    return rules.t_join if rules.t_join is not None else 1.0 / task.frequency
 
 
 def with_coefficients(path, coefficients):
@@ -729,7 +734,7 @@ def _servo_design(model, sensors, task: RigTask, rules: RigRules):
         w_ref = 2 * np.pi * task.frequency
         omegas = [float(i * w_ref) for i, e in zip(k, err, strict=True) if e >= tol]
         counts = {str(int(i)): float(e / tol) for i, e in zip(k, err, strict=True)}
-        t_join = rules.t_join if rules.t_join is not None else 1.0 / task.frequency
+        t_join = _t_join(task, rules)
         decay = 5.0 / t_join
     K = model.params.gear_stiffness
     ends = ([{"tip_mass": m} for m in rules.payload_range]
@@ -1060,11 +1065,10 @@ def _identify_payload(ctrl, model, sensors, task, rules) -> dict:
 def _payload_plans(params, n_modes, nonlinearity, sensors, task, rules, masses):
     """The plans of the payload family (:mod:`flexarm.control.payload_adaptation`):
     switch at t_join / 2, land one period later, on the controller's own tables (cached:
-    some ten seconds of design)."""
+    some thirty seconds of design for Table I's 49 plans)."""
     model = ArmModel(params, n_modes, nonlinearity)
     period = 1.0 / task.frequency
-    t_join = rules.t_join if rules.t_join is not None else period
-    t_switch = round(0.5 * t_join / rules.sample_time) * rules.sample_time
+    t_switch = round(0.5 * _t_join(task, rules) / rules.sample_time) * rules.sample_time
     tab, _, _ = rig_feedforward(model, task, rules.without_compensation())
     zref = _reference_tables(model, sensors, tab, rules, 0)[1]
     margin = model.slow_inertia * rules.e_amplitude / model.params.gear_ratio
