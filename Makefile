@@ -23,8 +23,12 @@ demo: $(STAMP)
 readme-img: demo
 	cp $(OUT)/animation_sine.gif docs/img/animation_sine.gif
 
+# two workers (pytest-xdist), the machine's two cores: on a fresh machine most of the
+# time is numba compiling kernels, and the workers compile different ones side by side
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 # the long checks, kept out of the suite's 10 minutes; CI runs them after make test: the
 # rig design across the arm family of issue 21 (tests/test_family.py, some 3 minutes of
@@ -37,7 +41,8 @@ test-long: $(STAMP)
 # instructions (FMA, AVX) rounds differently, as another machine's would (issue 24)
 test-portable: $(STAMP)
 	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/.cache/numba-generic \
-		$(BIN)/python -m pytest -q tests/test_closed_loop_plan.py tests/test_reproduce_rig.py
+		$(BIN)/python -m pytest -q -m 'not matrix' tests/test_closed_loop_plan.py \
+		tests/test_reproduce_rig.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

@@ -124,6 +124,7 @@ def test_divergence_reports_time_and_state(tmp_path):
     assert m["max_abs_error_deg"] is None
 
 
+@pytest.mark.long
 def test_reproduce_quick_keys(quick_reproduce):
     out, m = quick_reproduce       # tests/conftest.py: main(["reproduce", ..., "--quick"])
     for key in ("rigid.smc.max_abs_error_deg", "rigid.smc.torque_tv_per_s",

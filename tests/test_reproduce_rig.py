@@ -12,6 +12,10 @@ import pytest
 from flexarm.arm import NONLINEARITIES
 from flexarm.reproduce.rig import RIG_ROWS
 
+# one quick reproduce (about 80 s on a fresh machine): make test-long runs it natively and
+# make test-portable on numba's generic target, so make test leaves it out
+pytestmark = pytest.mark.long
+
 KEYS = ("rig.sine.max_abs_error_deg", "rig.sine.tip_vibration_mm", "rig.sine.torque_tv_per_s",
         "rig.sine.max_abs_torque_Nm", "rig.rest_to_rest.residual_tip_mm",
         "rig.rest_to_rest.hub_error_deg", "rig.rest_to_rest.torque_tv_per_s",
