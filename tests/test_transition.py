@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 import scipy.integrate
+import scipy.optimize
 from scipy.interpolate import BSpline
 
 import flexarm as fa
@@ -209,6 +210,22 @@ def test_move_bound_is_bang_bang_on_a_stiff_arm():
         assert peak == pytest.approx(exact, rel=1e-2)
 
 
+def _linear_beam_by_dop853(m, t, a):
+    """The hub-held linear beam's states (q, dq) at the grid t under the piecewise-constant
+    hub acceleration a, from rest, by DOP853 interval by interval (the acceleration is
+    constant on each, so the integrator sees a smooth right-hand side)."""
+    n = m.n_modes
+    w, c, h = (np.asarray(v) for v in (m.modes.omega, m.modal_c, m.modes.coupling))
+    Z = np.zeros((t.size, 2 * n))
+    for j, aj in enumerate(a):
+        def f(s, z, aj=aj):
+            return np.concatenate([z[n:], -h * aj - c * z[n:] - w**2 * z[:n]])
+
+        Z[j + 1] = scipy.integrate.solve_ivp(f, (t[j], t[j + 1]), Z[j], method="DOP853",
+                                             rtol=1e-11, atol=1e-14).y[:, -1]
+    return Z
+
+
 def test_move_bound_path_is_feasible_by_an_independent_integration(model):
     """The LP's optimal hub acceleration (piecewise constant), integrated on each design
     payload's linear beam by DOP853, ends every beam at rest (tip within 1e-3 of the
@@ -222,15 +239,7 @@ def test_move_bound_path_is_feasible_by_an_independent_integration(model):
     for m in models:
         n = m.n_modes
         w, c, h = (np.asarray(v) for v in (m.modes.omega, m.modal_c, m.modes.coupling))
-        # interval by interval: the acceleration is constant on each, so DOP853 sees a
-        # smooth right-hand side
-        Z = np.zeros((t.size, 2 * n))
-        for j, aj in enumerate(a):
-            def f(s, z, aj=aj, w=w, c=c, h=h, n=n):
-                return np.concatenate([z[n:], -h * aj - c * z[n:] - w**2 * z[:n]])
-
-            Z[j + 1] = scipy.integrate.solve_ivp(f, (t[j], t[j + 1]), Z[j], method="DOP853",
-                                                 rtol=1e-11, atol=1e-14).y[:, -1]
+        Z = _linear_beam_by_dop853(m, t, a)
         tips = np.abs(Z[:, :n] @ m.modes.tip).max()
         assert tr._tip_amplitude(m, Z[-1]) < 1e-3 * tips
         if m.params.tip_mass == model.params.tip_mass:
@@ -243,3 +252,81 @@ def test_move_bound_path_is_feasible_by_an_independent_integration(model):
     lin = tr.linear_transition(models, ff.ConstantPath(0.0), ff.ConstantPath(1.0), 0.0, T,
                                model)
     assert lin.peak_torque(-lin.r0) >= peak
+
+
+def test_a_move_no_path_can_make_within_the_speed_rule_is_refused_with_that_bound():
+    """Issue 21's 1 rad in 1 s on a 0.9 m arm (Table I's section), payloads 0.15-0.25 kg:
+    refused, and the message gives the least peak hub speed of *any* path that leaves
+    the five design payloads at rest (move_bound.least_peak_speed, by duality an L1
+    approximation) and the shortest move any path could make under the speed rule.
+    Checked apart from that algebra:
+
+    * its optimal (bang-bang) speed, integrated by DOP853 on each design payload's linear
+      beam, moves the hub by 1 rad and leaves every beam at rest (tip within 1e-3 of the
+      move's largest deflection);
+    * the primal problem, a piecewise-constant hub acceleration on 160 and 320 intervals
+      (its own LP), needs more speed, and less on the finer grid (weak duality: no path
+      beats the bound; the grid's paths approach it, within 8 % and 4 %);
+    * the planner's own path is no slower;
+    * the shortest move is the bisection's: within the rule at it, over it 3 % shorter
+      (three times the bisection's 1 %)."""
+    arm = fa.ArmModel(P.replace(length=0.9), 2)
+    models = _payloads(arm, 0.15, 0.25, 5)
+    with pytest.raises(fa.ConfigError) as err:
+        tr.rest_to_rest(models, 0.0, 1.0, 0.0, 1.0, nominal=arm, torque=1.86)
+    msg = str(err.value)
+    assert "\n" not in msg
+    bound = float(re.search(r"any hub path that leaves them at rest swings it at ([0-9.]+) "
+                            r"rad/s or more", msg)[1])
+    T_any = float(re.search(r"the shortest move that could is ([0-9.]+) s", msg)[1])
+    planned = float(re.search(r"its planned path swings the hub at ([0-9.]+) rad/s", msg)[1])
+    peak, (t, v) = mb.least_peak_speed(models, 1.0, 1.0, return_path=True)
+    assert peak == pytest.approx(bound, rel=5e-3)      # the message's three digits
+    assert np.abs(v).max() == pytest.approx(peak, rel=1e-12)
+    # the speed, node i's value on its trapezoid cell, is constant between its changes:
+    # integrate the beam there, in (q, p = dq + h v), which stays continuous where v jumps
+    edges = np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
+    cuts = np.concatenate([[0], np.flatnonzero(np.diff(v) != 0) + 1, [t.size]])
+    for m in models:
+        n = m.n_modes
+        w, c, h = (np.asarray(x) for x in (m.modes.omega, m.modal_c, m.modes.coupling))
+        z, hub, deflection = np.zeros(2 * n), 0.0, 0.0
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            ta, tb, vj = edges[a], edges[b], v[a]
+
+            def f(s, y, vj=vj, n=n, w=w, c=c, h=h):
+                dq = y[n:] - h * vj
+                return np.concatenate([dq, -w**2 * y[:n] - c * dq])
+
+            sol = scipy.integrate.solve_ivp(f, (ta, tb), z, method="DOP853", rtol=1e-11,
+                                            atol=1e-14, dense_output=True)
+            z = sol.y[:, -1]
+            s = np.linspace(ta, tb, 20)
+            deflection = max(deflection, np.abs(m.modes.tip @ sol.sol(s)[:n]).max())
+            hub += vj * (tb - ta)
+        # at rest once v returns to 0: dq = p
+        assert tr._tip_amplitude(m, z) < 1e-3 * deflection
+    assert hub == pytest.approx(1.0, rel=1e-3)
+    primal = [_least_speed_on_a_grid(models, 1.0, 1.0, k) for k in (160, 320)]
+    assert bound <= primal[1] <= primal[0]
+    assert primal[0] <= 1.08 * bound and primal[1] <= 1.04 * bound
+    assert planned >= bound
+    limit = tr.SPEED_FRACTION * float(arm.modes.omega[0])
+    assert bound > limit
+    assert mb.least_peak_speed(models, 1.0, T_any) <= limit * 1.005
+    assert mb.least_peak_speed(models, 1.0, 0.97 * T_any) > limit
+
+
+def _least_speed_on_a_grid(models, move, T, n):
+    """The primal of least_peak_speed: the least peak speed over piecewise-constant hub
+    accelerations on n intervals (the torque bound's equality rows), an LP of its own."""
+    t = np.linspace(0.0, T, n + 1)
+    A_eq, b_eq = mb._rest_constraints(models, move, T, t)
+    speed = np.tril(np.ones((n, n))) * np.diff(t)[None, :]
+    A_ub = np.vstack([np.hstack([speed, -np.ones((n, 1))]),
+                      np.hstack([-speed, -np.ones((n, 1))])])
+    res = scipy.optimize.linprog(np.r_[np.zeros(n), 1.0], A_ub=A_ub, b_ub=np.zeros(2 * n),
+                                 A_eq=np.hstack([A_eq, np.zeros((A_eq.shape[0], 1))]),
+                                 b_eq=b_eq, bounds=[(None, None)] * (n + 1), method="highs")
+    assert res.status == 0
+    return float(res.x[-1])

@@ -78,7 +78,7 @@ from scipy.interpolate import BSpline
 
 from ..errors import ConfigError, DesignError
 from . import feedforward as ff
-from .move_bound import least_peak_torque, shortest_move
+from .move_bound import least_peak_speed, least_peak_torque, shortest_move, shortest_move_at_speed
 
 __all__ = ["SplineTransition", "TransitionPlan", "plan_transition", "rest_to_rest",
            "start_from_rest", "chebyshev_payloads", "PLAN_TOLERANCE", "linear_transition",
@@ -568,10 +568,10 @@ def rest_to_rest(models, start=0.0, end=1.0, t0=0.0, duration=1.0, nominal=None,
     A move too short for its design payloads is refused with a one-line ConfigError that
     gives the physical reason and the shortest move that can be planned: its path would
     swing the hub faster than :data:`SPEED_FRACTION` of the first beam frequency
-    (centrifugal stiffening), or need more than ``torque``; in that case the message
-    also gives the least peak torque of any hub path
-    (:func:`flexarm.control.move_bound.least_peak_torque`) and, where that too is over,
-    the shortest move any path could make.
+    (centrifugal stiffening), or need more than ``torque``; the message also gives the
+    least peak hub speed, or torque, of *any* hub path that leaves the design payloads
+    at rest (:func:`flexarm.control.move_bound.least_peak_speed`, ``least_peak_torque``)
+    and, where that too is over, the shortest move any path could make.
     """
     if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
         raise ConfigError(f"reference.move_duration = {duration} is out of range: must be "
@@ -598,9 +598,15 @@ def _too_short(models, nominal, start, end, t0, duration, torque, speed, speed_l
             else f"the payload ({pay[0]:.3g} kg)")
     reasons = []
     if speed > speed_limit:
+        bound = least_peak_speed(models, end - start, duration)
+        extra = f"; any hub path that leaves them at rest swings it at {bound:.3g} rad/s or more"
+        if bound > speed_limit:
+            extra += (", so no path can keep under that speed: the shortest move that could is "
+                      f"{shortest_move_at_speed(models, end - start, speed_limit, duration):.3g}"
+                      " s")
         reasons.append(f"swings the hub at {speed:.3g} rad/s, above a third of the first "
                        f"beam frequency ({speed_limit:.3g} rad/s), where centrifugal "
-                       "stiffening takes the beam out of the planner's linear range")
+                       f"stiffening takes the beam out of the planner's linear range{extra}")
     if torque is not None and tau > torque:
         bound = least_peak_torque(nominal, models, end - start, duration)
         extra = f"; any hub path needs at least {bound:.3g} N m"
@@ -612,7 +618,7 @@ def _too_short(models, nominal, start, end, t0, duration, torque, speed, speed_l
     T_min = shortest_planned_move(models, nominal, start, end, t0, duration, torque)
     return (f"reference.move_duration = {duration:g} s is too short for a {end - start:g} "
             f"rad move that leaves {what} at rest: its planned path "
-            + " and ".join(reasons)
+            + "; and it ".join(reasons)
             + f"; the shortest move this planner makes is {T_min:.3g} s (or narrow "
             "controller.rig.payload_min / payload_max)")
 
