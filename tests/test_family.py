@@ -111,7 +111,7 @@ def test_a_torque_bound_of_any_path_is_the_lps_at_a_finer_grid(family):
     T/n), and the shortest duration it quotes is where the finer LP meets the torque the
     feedforward may use (to 3 %)."""
     cases = [c for c in family if c.result["status"] == "refused"
-             and "so no path can" in c.result["reason"]]
+             and "so no path can:" in c.result["reason"]]
     assert cases
     for c in cases:
         msg = c.result["reason"]
@@ -126,3 +126,25 @@ def test_a_torque_bound_of_any_path_is_the_lps_at_a_finer_grid(family):
         assert mb.least_peak_torque(model, models, d, 0.97 * T_any, n=240) > avail
         assert math.isfinite(fine)
 
+
+
+def test_a_speed_bound_of_any_path_holds_on_a_finer_grid(family):
+    """Where a refusal gives the least peak hub speed of any path (move_bound's L1 dual),
+    twice as many quadrature nodes give the same bound to its three digits, and the
+    shortest move it quotes under the speed rule is where that finer bound meets the rule
+    (within the bisection's 1 %, taken as 3 %)."""
+    cases = [c for c in family if c.result["status"] == "refused"
+             and "any hub path that leaves them at rest swings it at" in c.result["reason"]]
+    assert cases
+    for c in cases:
+        msg = c.result["reason"]
+        bound = float(re.search(r"swings it at ([0-9.]+) rad/s or more", msg)[1])
+        model, models = _models(c)
+        d, T = c.task.end - c.task.start, c.task.move_duration
+        assert mb.least_peak_speed(models, d, T, n=2000) == pytest.approx(bound, rel=5e-3)
+        found = re.search(r"the shortest move that could is ([0-9.]+) s", msg)
+        if found:
+            T_any = float(found[1])
+            limit = tr.SPEED_FRACTION * float(model.modes.omega[0])
+            assert mb.least_peak_speed(models, d, 1.03 * T_any, n=2000) <= limit
+            assert mb.least_peak_speed(models, d, 0.97 * T_any, n=2000) > limit

@@ -147,10 +147,11 @@ def least_peak_speed(models, move, T, n=1000, return_path=False):
     no moment).  The optimal speed is bang-bang, :math:`\pm` the bound with the sign of
     :math:`1 + \sum c_j \phi_j`: the bound is that of any path, smooth or not.  The L1
     problem is a linear programme on ``n`` trapezoid nodes (scipy's HiGHS), exact to the
-    quadrature (1e-4 relative at the default n on Table I's five payloads).  Leaving k payloads of close frequencies at rest in a short move takes
-    hub motion at those frequencies, and its size grows fast as the move shortens; the
-    planner's speed rule (:data:`flexarm.control.transition.SPEED_FRACTION`) is checked
-    against its own path, this against every path.
+    quadrature (1e-4 relative at the default n on Table I's five payloads).  Leaving k
+    payloads of close frequencies at rest in a short move takes hub motion at those
+    frequencies, and its size grows fast as the move shortens; the planner's speed rule
+    (:data:`flexarm.control.transition.SPEED_FRACTION`) is checked against its own path,
+    this against every path.
 
     ``return_path``: also (t, v), the optimal speed on the nodes.  inf if no path can
     (a model with a mode at zero frequency).
