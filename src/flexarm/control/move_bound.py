@@ -153,8 +153,9 @@ def least_peak_speed(models, move, T, n=1000, return_path=False):
     (:data:`flexarm.control.transition.SPEED_FRACTION`) is checked against its own path,
     this against every path.
 
-    ``return_path``: also (t, v), the optimal speed on the nodes.  inf if no path can
-    (a model with a mode at zero frequency).
+    ``return_path``: also (t, v), the optimal speed on the nodes.  inf for a model with
+    a mode that does not oscillate (zero frequency, or damped critically or more), which
+    this bound does not treat.
     """
     T = float(T)
     t = np.linspace(0.0, T, n)
