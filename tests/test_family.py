@@ -105,21 +105,27 @@ def test_a_refused_moves_shortest_duration_holds(family):
         assert not tr._move_limits(lin, model, avail)[3]
 
 
+def _refused(family, clause):
+    """(message, nominal model, design models, move, duration) of every refused case whose
+    message has ``clause``; at least one must."""
+    out = []
+    for c in family:
+        if c.result["status"] == "refused" and clause in c.result["reason"]:
+            out.append((c.result["reason"], *_models(c), c.task.end - c.task.start,
+                        c.task.move_duration))
+    assert out, clause
+    return out
+
+
 def test_a_torque_bound_of_any_path_is_the_lps_at_a_finer_grid(family):
     """Where a refusal says that no hub path can make the move in its time, the least
     peak torque it quotes agrees with the LP on a grid 1.5 times finer (to 3 %: the grid's
     T/n), and the shortest duration it quotes is where the finer LP meets the torque the
     feedforward may use (to 3 %)."""
-    cases = [c for c in family if c.result["status"] == "refused"
-             and "so no path can:" in c.result["reason"]]
-    assert cases
-    for c in cases:
-        msg = c.result["reason"]
+    for msg, model, models, d, T in _refused(family, "so no path can:"):
         bound = float(re.search(r"any hub path needs at least ([0-9.]+) N m", msg)[1])
         T_any = float(re.search(r"the shortest that could is ([0-9.]+) s", msg)[1])
         avail = float(re.search(r"above the ([0-9.]+) N m the feedforward may use", msg)[1])
-        model, models = _models(c)
-        d, T = c.task.end - c.task.start, c.task.move_duration
         fine = mb.least_peak_torque(model, models, d, T, n=240)
         assert fine == pytest.approx(bound, rel=0.03)
         assert mb.least_peak_torque(model, models, d, 1.03 * T_any, n=240) <= avail
@@ -127,24 +133,22 @@ def test_a_torque_bound_of_any_path_is_the_lps_at_a_finer_grid(family):
         assert math.isfinite(fine)
 
 
-
 def test_a_speed_bound_of_any_path_holds_on_a_finer_grid(family):
     """Where a refusal gives the least peak hub speed of any path (move_bound's L1 dual),
-    twice as many quadrature nodes give the same bound to its three digits, and the
-    shortest move it quotes under the speed rule is where that finer bound meets the rule
-    (within the bisection's 1 %, taken as 3 %)."""
-    cases = [c for c in family if c.result["status"] == "refused"
-             and "any hub path that leaves them at rest swings it at" in c.result["reason"]]
-    assert cases
-    for c in cases:
-        msg = c.result["reason"]
+    twice as many quadrature nodes give the same bound to its three digits; where it says
+    no path can keep under the speed rule, the bound is over the rule and the shortest
+    move it quotes is where the finer bound meets the rule (within the bisection's 1 %,
+    taken as 3 %); where it does not say so, the bound is under the rule."""
+    for msg, model, models, d, T in _refused(
+            family, "any hub path that leaves them at rest swings it at"):
         bound = float(re.search(r"swings it at ([0-9.]+) rad/s or more", msg)[1])
-        model, models = _models(c)
-        d, T = c.task.end - c.task.start, c.task.move_duration
+        limit = tr.SPEED_FRACTION * float(model.modes.omega[0])
         assert mb.least_peak_speed(models, d, T, n=2000) == pytest.approx(bound, rel=5e-3)
         found = re.search(r"the shortest move that could is ([0-9.]+) s", msg)
-        if found:
-            T_any = float(found[1])
-            limit = tr.SPEED_FRACTION * float(model.modes.omega[0])
-            assert mb.least_peak_speed(models, d, 1.03 * T_any, n=2000) <= limit
-            assert mb.least_peak_speed(models, d, 0.97 * T_any, n=2000) > limit
+        if found is None:
+            assert bound <= limit
+            continue
+        T_any = float(found[1])
+        assert bound > limit
+        assert mb.least_peak_speed(models, d, 1.03 * T_any, n=2000) <= limit
+        assert mb.least_peak_speed(models, d, 0.97 * T_any, n=2000) > limit

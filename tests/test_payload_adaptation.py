@@ -4,6 +4,7 @@ compiled block and in step(), and issue 23's targets on rig_sine's run (n = 2, e
 the rig's sensors with their noise and quantisation, E(t) on; the controller's model
 0.2 kg, not told the plant's payload)."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -97,9 +98,9 @@ def adaptive():
     return ctrl, info
 
 
-def _run(ctrl, m, n=2, duration=6.0):
+def _run(ctrl, m, n=2, duration=6.0, sensor=None):
     plant = fa.FlexiblePlant(fa.ArmModel(P, n).with_params(tip_mass=m))
-    res = fa.simulate(plant, ctrl, duration, E)
+    res = fa.simulate(plant, ctrl, duration, E, sensor=sensor)
     met = run_metrics(res, 4.0, ctrl.reference, with_tip_vibration=True)
     u, t = res.u_tip, res.t
     sel = np.where(t >= 5.0 - 1e-9)[0]
@@ -141,16 +142,18 @@ def test_next_to_the_resonance_the_landing_is_set_by_the_estimate(adaptive):
 
 @pytest.mark.long
 def test_at_the_nominal_payload_the_adaptation_does_no_harm_to_the_hub(adaptive):
-    """At 0.2 kg the adapted hub error is within 30 % of the nominal design's (0.00021
-    against 0.00017 deg: E(t) and the sensors' noise on two runs of one loop), and the
-    beam stays well inside the target (0.0064 mm against the nominal design's 0.0058
-    mm)."""
+    """At 0.2 kg, over the sensors' noise seeds 0-5, the adapted hub error is on average
+    within issue 23's 20 % of the nominal design's, and the beam stays well inside the
+    target.  On average, not per run: the nominal design's hub error (E(t) and
+    quantisation) is the same for every seed, the adapted one follows the noise through
+    the estimate it latches (measured: 0.000153-0.000212 deg, mean 0.000173, against
+    0.000174; seed 0 alone is 24 % over; tip 0.0042-0.0071 mm against 0.0058)."""
     ctrl, _ = adaptive
     nominal = rig_controller(MODEL, SensorSet.rig(), TASK, RigRules(), "servo")[0]
-    _, a = _run(ctrl, 0.2)
-    _, b = _run(nominal, 0.2)
-    assert a["max_abs_error_deg"] <= 1.3 * b["max_abs_error_deg"]
-    assert a["tip_vibration_mm"] <= 0.02
+    a = [_run(ctrl, 0.2, sensor=replace(SensorSet.rig(), seed=s))[1] for s in range(6)]
+    _, b = _run(nominal, 0.2, sensor=SensorSet.rig())
+    assert np.mean([m["max_abs_error_deg"] for m in a]) <= 1.2 * b["max_abs_error_deg"]
+    assert max(m["tip_vibration_mm"] for m in a) <= 0.02
 
 
 @pytest.mark.long

@@ -268,8 +268,8 @@ def test_a_move_no_path_can_make_within_the_speed_rule_is_refused_with_that_boun
       (its own LP), needs more speed, and less on the finer grid (weak duality: no path
       beats the bound; the grid's paths approach it, within 8 % and 4 %);
     * the planner's own path is no slower;
-    * the shortest move is the bisection's: within the rule at it, over it 3 % shorter
-      (three times the bisection's 1 %)."""
+    * the shortest move is the bisection's: within the rule 0.5 % above it (the message
+      rounds it to three digits), over it 3 % below (three times the bisection's 1 %)."""
     arm = fa.ArmModel(P.replace(length=0.9), 2)
     models = _payloads(arm, 0.15, 0.25, 5)
     with pytest.raises(fa.ConfigError) as err:
@@ -313,7 +313,7 @@ def test_a_move_no_path_can_make_within_the_speed_rule_is_refused_with_that_boun
     assert planned >= bound
     limit = tr.SPEED_FRACTION * float(arm.modes.omega[0])
     assert bound > limit
-    assert mb.least_peak_speed(models, 1.0, T_any) <= limit * 1.005
+    assert mb.least_peak_speed(models, 1.0, 1.005 * T_any) <= limit
     assert mb.least_peak_speed(models, 1.0, 0.97 * T_any) > limit
 
 

@@ -64,12 +64,12 @@ import numpy as np
 from ..errors import DesignError
 from . import feedforward as ff
 from . import kernel as ck
+from . import payload
 from . import transition as tr
 from .analysis import clamped_frequencies
 
 __all__ = ["PayloadPlans", "payload_plans", "stencil", "MAX_MEMBERS", "STENCIL", "REFINEMENT",
-           "MAX_REFINEMENT",
-           "EXTRAPOLATION", "rotation_number"]
+           "MAX_REFINEMENT", "EXTRAPOLATION", "rotation_number"]
 
 #: the most members a controller's plans may have (the compiled block's slots)
 MAX_MEMBERS = ck.AD_MAX
@@ -82,8 +82,8 @@ EXTRAPOLATION = ck.AD_EXTRAPOLATION
 #: between members, at 0.22 kg: 0.87 mm of tip vibration at the family's 12.5 g, 0.16 mm
 #: at 6.25 g, 0.096 mm at 3.125 g; at the members themselves 0.03 mm)
 REFINEMENT = 4
-#: the finest grid the compiled block's member slots allow for a 13-member family
-MAX_REFINEMENT = (MAX_MEMBERS - 1) // 12
+#: the finest grid the compiled block's member slots allow for the identification family
+MAX_REFINEMENT = (MAX_MEMBERS - 1) // (payload.FAMILY_SIZE - 1)
 #: threads that design members at once (the machines have two cores)
 WORKERS = 2
 
