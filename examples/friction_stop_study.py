@@ -52,6 +52,7 @@ from flexarm.arm import SensorSet
 from flexarm.arm.drive import Drive
 from flexarm.arm.linear import statespace
 from flexarm.control import kernel as ck
+from flexarm.control.friction import TORQUE_NOISE
 from flexarm.control.rig import RigRules, RigTask
 from flexarm.sim.closed_loop_plan import rig_controller
 from flexarm.sim.metrics import run_metrics
@@ -147,7 +148,7 @@ class ImpulsiveStop:
     docstring): a wrapper around its ``step(t, z)``."""
 
     def __init__(self, inner, model, sensors, target, move_end, settle_time,
-                 spacing=0.025, steps=7, wait=0.05, rounds=3):
+                 friction_max=0.03, spacing=0.025, steps=7, wait=0.05, rounds=3):
         self.inner = inner
         self.chain = LockedChain(model, sensors, inner.sample_time)
         self.J = model.params.motor_inertia
@@ -156,6 +157,7 @@ class ImpulsiveStop:
         self.sample_time = inner.sample_time
         self.reference = inner.reference
         self.omega_e = RigRules().e_frequency
+        self.trust = TORQUE_NOISE * friction_max
 
     def reset(self):
         self.inner.reset()
@@ -174,7 +176,8 @@ class ImpulsiveStop:
 
     def step(self, t, z):
         tau = self.inner.step(t, z)
-        if t < self.t_on - 1e-9 or self.inner.friction_estimate <= 0.0:
+        if t < self.t_on - 1e-9 or self.inner.friction_estimate <= self.trust:
+            # the stuck-motor rule's threshold: a level the fit cannot tell from zero
             return tau
         if not self.on:
             self.chain.start(z)
@@ -260,6 +263,7 @@ class ImpulsiveStop:
 
 
 def run(fc, stop=True, duration=3.5, n_plant=2, ctrl=None):
+    """One run on motor friction fc (N m), with the planned stop or as shipped."""
     if ctrl is None:
         ctrl, _ = rig_controller(MODEL, SENSORS, TASK, RigRules(friction_max=0.03), "lqg")
     drive = Drive(coulomb_friction=fc, static_ratio=1.5) if fc else Drive()
