@@ -1,5 +1,6 @@
-"""Issue 22's move on friction: the stop planned as impulsive steps of the stuck motor,
-measured before it is built into the controller.
+"""Issue 22's move on friction: the stop planned as impulsive steps of the stuck motor, as
+it was measured before it was built into the controller (the compiled block now runs it:
+``flexarm.control.friction_stop``; this study turns that off and wraps ``step()``).
 
     python examples/friction_stop_study.py [--json FILE]
 
@@ -35,8 +36,10 @@ move on friction").  This study stops it where it should stop, with the rig's se
   estimator's model of the told disturbance class, a sin wt + b cos wt: the loop's
   feedback is bypassed, since a stuck motor's feedback only winds up.
 
-It is a wrapper around the controller's ``step(t, z)``, a study piece, not a controller
-option; the compiled loop does not run it.
+It is a wrapper around the controller's ``step(t, z)``, a study piece. The built-in stop
+differs in its rules (docs/rig.md, "The planned stop"): the spacing by the round's
+pseudo-inverse norm, the observer's waits from the settle time, the hold with the
+table's torque, and the block's observer told the pulses.
 """
 
 from __future__ import annotations
@@ -262,10 +265,17 @@ class ImpulsiveStop:
         self.done.append((t_p + 1.5 * TS, d / self.chain.N))
 
 
+def _controller():
+    """rig_rest_to_rest's LQG told friction_max = 0.03 N m, its built-in stop off."""
+    ctrl, _ = rig_controller(MODEL, SENSORS, TASK, RigRules(friction_max=0.03), "lqg")
+    ctrl.configure_stop(None)
+    return ctrl
+
+
 def run(fc, stop=True, duration=3.5, n_plant=2, ctrl=None):
-    """One run on motor friction fc (N m), with the planned stop or as shipped."""
+    """One run on motor friction fc (N m), with the study's stop or without any."""
     if ctrl is None:
-        ctrl, _ = rig_controller(MODEL, SENSORS, TASK, RigRules(friction_max=0.03), "lqg")
+        ctrl = _controller()
     drive = Drive(coulomb_friction=fc, static_ratio=1.5) if fc else Drive()
     plant = fa.FlexiblePlant(fa.ArmModel(fa.TABLE_I, n_plant), drive)
     c = ImpulsiveStop(ctrl, MODEL, SENSORS, 1.0, 1.0, 0.5) if stop else ctrl
@@ -284,7 +294,7 @@ def run(fc, stop=True, duration=3.5, n_plant=2, ctrl=None):
 
 
 def main(argv):
-    ctrl, _ = rig_controller(MODEL, SENSORS, TASK, RigRules(friction_max=0.03), "lqg")
+    ctrl = _controller()
     rows = []
     cases = [(0.0, True, 3.5, 2), (0.01, False, 3.5, 2)]
     cases += [(fc, True, 3.5, 2) for fc in (0.01, 0.02, 0.03)]
@@ -294,7 +304,7 @@ def main(argv):
         r = run(fc, stop, T, n, ctrl)
         rows.append(r)
         tail = r["last_4s"]
-        print(f"F_c {fc:.2f} N m, n = {n}, {'stop' if stop else 'shipped'}, {T:g} s: "
+        print(f"F_c {fc:.2f} N m, n = {n}, {'stop' if stop else 'no stop'}, {T:g} s: "
               f"hub {r['hub_error_deg']:.5f} deg, residual {r['residual_tip_mm']:.4f} mm"
               + (f"; last 4 s: hub {tail['hub_deg']:.5f} deg, tip {tail['tip_mm']:.4f} mm"
                  if tail else ""), flush=True)

@@ -164,54 +164,70 @@ def _hub(res, a, b):
 
 
 def test_step_from_python_gives_the_compiled_torques_when_stuck(move):
-    """The stuck motor's rule is in the compiled block too: step() on the recorded
-    measurements of a move on friction, through its stop, gives every torque of the
-    loop, bit for bit, and the same samples spent stuck."""
+    """The stuck motor's rule and the planned stop are in the compiled block too: step()
+    on the recorded measurements of a move on friction, through its stop and its pulses,
+    gives every torque of the loop, bit for bit, and the same samples spent stuck and the
+    same pulses."""
     ctrl, dist = move
     plant = fa.FlexiblePlant(MODEL, Drive(coulomb_friction=0.01, static_ratio=1.5))
-    res = fa.simulate(plant, ctrl, 1.4, dist, sensor=RIG)
-    stuck = ctrl.stuck_samples
+    res = fa.simulate(plant, ctrl, 1.6, dist, sensor=RIG)
+    stuck, stop = ctrl.stuck_samples, ctrl.stop_status
     assert stuck > 100                      # it stopped at 1.0 s and stuck
+    assert stop["pulses"] > 0 and stop["rounds"] >= 1
     ctrl.reset()
     for k in range(res.z.shape[0]):
         assert ctrl.step(k * TS, res.z[k]) == res.tau[k]
-    assert ctrl.stuck_samples == stuck
+    assert ctrl.stuck_samples == stuck and ctrl.stop_status == stop
 
 
 @pytest.mark.long
 @pytest.mark.parametrize("fc", [0.01, 0.02, 0.03])
 def test_the_move_does_not_hunt_at_rest(move, fc):
     """Issue 22's 21.5 s run (the move, then a 20 s hold) on motor friction F_c: no limit
-    cycle, no hunting.  The hold's last 4 s are no worse than its first 2 s (10 % for the
-    slow creep of the stuck motor under E(t)) and the torque barely moves there (TV under
-    0.2 N m/s; the cycle that the disturbance estimator made before had 2 N m/s and the
-    hub swinging +-0.3 deg; measured now 0.03 N m/s, and 0.0042, 0.0059, 0.0059 deg held
-    from the stop to the end)."""
+    cycle, no hunting.  The last 4 s are within the move's targets, hub <= 0.001 deg and
+    tip <= 0.01 mm (measured 0.00007, 0.00006, 0.0001 deg and 0.0037, 0.0022, 0.0050
+    mm), and the torque barely moves there (TV under 0.2 N m/s; the cycle that the
+    disturbance estimator made before had 2 N m/s and the hub swinging +-0.3 deg;
+    measured 0.03 N m/s)."""
     ctrl, dist = move
     plant = fa.FlexiblePlant(MODEL, Drive(coulomb_friction=fc, static_ratio=1.5))
     res = fa.simulate(plant, ctrl, 21.5, dist, sensor=RIG)
     assert res.success
-    late = _hub(res, 17.5, 21.5)
-    assert late <= 1.1 * _hub(res, 1.5, 3.5)
     w = res.t >= 17.5
+    assert _hub(res, 17.5, 21.5) <= 0.001
+    assert np.abs(res.u_tip[w]).max() * 1e3 <= 0.01
     assert np.abs(np.diff(res.tau[w][:-1])).sum() / 4.0 <= 0.2
 
 
 @pytest.mark.long
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 22, open: the motor sticks 0.004-0.006 deg short of the "
-                   "target at the move's end, inside the loop's friction dead band "
-                   "(docs/rig.md, 'The move on friction')")
-@pytest.mark.parametrize("fc", [0.01, 0.03])
+@pytest.mark.parametrize("fc", [0.01, 0.02, 0.03])
 def test_the_move_meets_its_targets_on_motor_friction(move, fc):
     """Issue 22's move targets on friction: hub <= 0.001 deg and residual tip <= 0.01 mm
-    over [1.5, 3.5] s.  Not met yet: the test is the target, marked as an expected
-    failure until it is."""
+    over [1.5, 3.5] s, the LQG told only friction_max = 0.03 N m.  The planned stop
+    (flexarm.control.friction_stop) steps the stuck motor onto its target and leaves the
+    beam at rest: measured 0.00018, 0.00023, 0.00036 deg and 0.0050, 0.0044, 0.0075 mm
+    (without it 0.0042-0.0059 deg and 0.066-0.15 mm).  The residual depends on the
+    sensors' noise: over seeds 0-5, 17 of the 18 runs were under 0.01 mm (docs/rig.md)."""
     ctrl, dist = move
     plant = fa.FlexiblePlant(MODEL, Drive(coulomb_friction=fc, static_ratio=1.5))
     res = fa.simulate(plant, ctrl, 3.5, dist, sensor=RIG)
     m = run_metrics(res, 1.0, ctrl.reference)
     assert m["hub_error_deg"] <= 0.001 and m["residual_tip_mm"] <= 0.01
+    assert ctrl.stop_status["pulses"] > 0
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("fc", [0.01, 0.03])
+def test_the_n2_move_on_an_n4_plant_with_friction(move, fc):
+    """The n = 2 design's move on the n = 4 plant on friction: within twice the targets,
+    0.002 deg and 0.02 mm (measured 0.00030 / 0.00044 deg and 0.010 / 0.014 mm; the
+    plant's modes at 614 and 1267 rad/s, which the stop's observer does not know, ring
+    in the accelerometer after each pulse)."""
+    ctrl, dist = move
+    plant = fa.FlexiblePlant(fa.ArmModel(P, 4),
+                             Drive(coulomb_friction=fc, static_ratio=1.5))
+    m = run_metrics(fa.simulate(plant, ctrl, 3.5, dist, sensor=RIG), 1.0, ctrl.reference)
+    assert m["hub_error_deg"] <= 0.002 and m["residual_tip_mm"] <= 0.02
 
 
 @pytest.mark.long
@@ -229,3 +245,4 @@ def test_the_frictionless_move_is_unchanged_by_the_compensation(move):
                         c.reference) for c in (ctrl, plain)]
     assert m[0]["hub_error_deg"] <= 1.2 * m[1]["hub_error_deg"]
     assert m[0]["residual_tip_mm"] <= 1.2 * m[1]["residual_tip_mm"]
+    assert ctrl.stop_status["pulses"] == 0      # the fit finds no friction to stop on

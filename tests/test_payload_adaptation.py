@@ -192,6 +192,7 @@ def test_step_from_python_gives_the_compiled_torques_with_the_switch(adaptive):
 
 def test_the_compiled_stencil_slots_fit():
     """The plans' member slots in the block's parameters: AD_MAX payloads and segments
-    after the adaptation's scalars, and the status's weights inside ST_SIZE."""
-    assert ck.GP_SIZE == ck.GP_AD_SEG + ck.AD_MAX
+    after the adaptation's scalars, before the planned stop's two offsets that close
+    the fixed part, and the status's weights inside ST_SIZE."""
+    assert ck.GP_SP == ck.GP_AD_SEG + ck.AD_MAX and ck.GP_SIZE == ck.GP_SP + 2
     assert ck.ST_AD_W + ck.AD_STENCIL == ck.ST_SIZE

@@ -342,7 +342,37 @@ AD_MAX = 64
 (GP_AD_N, GP_AD_K, GP_AD_COL, GP_AD_NZ, GP_AD_LO, GP_AD_HI) = range(30, 36)
 GP_AD_MASS = 36
 GP_AD_SEG = GP_AD_MASS + AD_MAX
-GP_SIZE = GP_AD_SEG + AD_MAX
+# the planned stop on friction (flexarm.control.friction_stop): where its parameters
+# start in gpar (after GP_SIZE; 0: off) and its state in st
+GP_SP = GP_AD_SEG + AD_MAX
+GP_SP_ST = GP_SP + 1
+GP_SIZE = GP_SP_ST + 1
+# the planned stop's parameters, gpar[GP_SP + SP_*]: the chain's modes, the modes a
+# round cancels, its steps and their spacing (samples), the settle time (s), the motor's
+# inertia, the gear ratio, the chain channels' number, the motor encoder's channel, the
+# chain channels (SP_CHMAX slots), the first round's wait (samples), and the offsets of
+# the arrays that follow (frequencies, shifts, to_modal, Ad, B0, B1, C, D, R, Q, P0,
+# gains)
+(SP_M, SP_NC, SP_STEPS, SP_SPACING, SP_SETTLE, SP_J, SP_N, SP_NCH, SP_MENC) = range(9)
+SP_CHMAX = 3
+SP_CH = 9
+SP_WAIT = SP_CH + SP_CHMAX
+(SP_OW, SP_OP, SP_OTM, SP_OAD, SP_OB0, SP_OB1, SP_OC, SP_OD, SP_OR, SP_OQ, SP_OP0,
+ SP_OG) = range(SP_WAIT + 1, SP_WAIT + 13)
+SP_HEAD = SP_OG + 1
+# its state, st[GP_SP_ST + SS_*]: the phase (SS_IDLE, SS_OBSERVING), whether the plan
+# has moved since the last rest, the rest's start, the motor's last reading (rad), the
+# rounds begun, the next step of the round, when the next round may begin, the round's
+# start, the hub's rest theta_M / N with the steps so far, a step in progress (its
+# start, requested motor step, pulse, the encoder at its start and its last reading, the
+# samples it has stood still), the hold (on, a, b), the levels per direction, the pulses
+# made, the target; from SS_HEAD the round's phasors (a, b: SS_M each), the chain's
+# state (2 m) and its covariance ((2 m)^2)
+(SS_PHASE, SS_MOVED, SS_TREST, SS_THM, SS_ROUND, SS_J, SS_NEXT, SS_T0, SS_TOTAL, SS_PEND,
+ SS_TP, SS_DREQ, SS_PULSE, SS_ZSTART, SS_ZLAST, SS_STILL, SS_HOLD, SS_HA, SS_HB, SS_LEVP,
+ SS_LEVN, SS_NPULSE, SS_TARGET) = range(23)
+SS_HEAD = 24
+SS_IDLE, SS_OBSERVING = 0.0, 1.0
 #: members per interpolation of the plans (Lagrange, cubic), and how far past a segment's
 #: end member next to another segment an estimate is still that segment's (a fraction of
 #: the spacing there: the estimate errs by 0.01-0.06 g near the resonance, the spacing is
@@ -796,6 +826,13 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     # the torque the controller adds to its table, before the limit: the friction
     # estimator's data (the feedback of the block and of a law, and the friction term)
     y_f = tau - tau_ff
+    holding = False
+    if gpar[GP_SP] > 0.0 and kk >= 0:
+        # the planned stop on friction: from its first pulse the hold replaces the
+        # feedback (a stuck motor's feedback only winds up)
+        holding, tau_stop = stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st)
+        if holding:
+            tau = tau_ff + tau_stop
     tau = _sat(tau, taumax)
     if not np.isfinite(tau):
         return _stop(t, k, REASON_TORQUE, gpar, st)
@@ -806,6 +843,9 @@ def block_step(t, k, z, y, r, dr, ddr, cp, cs, kf, aq, tab, grid, rules, centres
     stuck = False
     if gpar[GP_DN] > 0.0:
         stuck = _stuck_at_rest(z, s_f, gpar, st)
+        # while the stop holds, its pulses are not the disturbance's: the estimator
+        # treats the motor as stuck, and the fit does not learn from them
+        stuck = stuck or holding
     if gpar[GP_FMAX] > 0.0 and not stuck:
         # at rest the fit learns the disturbance alone, without forgetting (the level's
         # direction is not excited there, and must not wind up)
@@ -879,3 +919,275 @@ def _disturbance_prediction(t, gpar, st, work, o_x):
     for j in range(int(gpar[GP_DN])):
         work[o_x + d0 + j] = ps * s + pc * c
         ps, pc = -w * pc, w * ps
+
+
+# --- the planned stop on friction (flexarm.control.friction_stop) ---------------------
+def stop_state_size(m):
+    """The planned stop's state slots for a chain of m modes."""
+    return SS_HEAD + 4 * m + 4 * m * m
+
+
+@njit(cache=True, inline="always")
+def _stop_reading(i, work, zref, kz):
+    """The gated reading of channel i: its deviation plus its reference."""
+    return work[i] + (zref[kz, i] if kz >= 0 else 0.0)
+
+
+@njit(cache=True)
+def _chain_start(thm, gpar, st):
+    """The chain observer's start: the hub at the motor's rest theta_M / N, at rest,
+    with the design's variances."""
+    g0 = int(gpar[GP_SP])
+    s0 = int(gpar[GP_SP_ST])
+    m = int(gpar[g0 + SP_M])
+    n2 = 2 * m
+    ox = s0 + SS_HEAD + 2 * m
+    oP = ox + n2
+    op0 = g0 + int(gpar[g0 + SP_OP0])
+    for i in range(n2):
+        st[ox + i] = 0.0
+        for j in range(n2):
+            st[oP + i * n2 + j] = gpar[op0 + i] if i == j else 0.0
+    st[ox] = thm / gpar[g0 + SP_N]
+    st[s0 + SS_THM] = thm
+
+
+@njit(cache=True)
+def _chain_update(thm, work, zref, kz, gpar, st):
+    """One sample of the chain observer: predict with theta_M ramped from its last
+    reading to thm, then correct with each chain channel in turn (their errors are
+    independent, so this is the joint update)."""
+    g0 = int(gpar[GP_SP])
+    s0 = int(gpar[GP_SP_ST])
+    m = int(gpar[g0 + SP_M])
+    n2 = 2 * m
+    ox = s0 + SS_HEAD + 2 * m
+    oP = ox + n2
+    oA = g0 + int(gpar[g0 + SP_OAD])
+    ob0 = g0 + int(gpar[g0 + SP_OB0])
+    ob1 = g0 + int(gpar[g0 + SP_OB1])
+    oQ = g0 + int(gpar[g0 + SP_OQ])
+    oC = g0 + int(gpar[g0 + SP_OC])
+    oD = g0 + int(gpar[g0 + SP_OD])
+    oR = g0 + int(gpar[g0 + SP_OR])
+    thm0 = st[s0 + SS_THM]
+    x = np.empty(n2)
+    for i in range(n2):
+        v = gpar[ob0 + i] * thm0 + gpar[ob1 + i] * thm
+        for j in range(n2):
+            v += gpar[oA + i * n2 + j] * st[ox + j]
+        x[i] = v
+    # P <- Ad P Ad^T + Q
+    AP = np.empty((n2, n2))
+    for i in range(n2):
+        for j in range(n2):
+            v = 0.0
+            for k in range(n2):
+                v += gpar[oA + i * n2 + k] * st[oP + k * n2 + j]
+            AP[i, j] = v
+    P = np.empty((n2, n2))
+    for i in range(n2):
+        for j in range(n2):
+            v = gpar[oQ + i * n2 + j]
+            for k in range(n2):
+                v += AP[i, k] * gpar[oA + j * n2 + k]
+            P[i, j] = v
+    hP = np.empty(n2)
+    for c in range(int(gpar[g0 + SP_NCH])):
+        ch = int(gpar[g0 + SP_CH + c])
+        yc = _stop_reading(ch, work, zref, kz)
+        if not np.isfinite(yc):
+            continue
+        r = yc - gpar[oD + c] * thm
+        for i in range(n2):
+            r -= gpar[oC + c * n2 + i] * x[i]
+        for i in range(n2):
+            v = 0.0
+            for k in range(n2):
+                v += gpar[oC + c * n2 + k] * P[k, i]
+            hP[i] = v
+        sv = gpar[oR + c]
+        for i in range(n2):
+            sv += hP[i] * gpar[oC + c * n2 + i]
+        for i in range(n2):
+            x[i] += hP[i] / sv * r
+        for i in range(n2):
+            for j in range(n2):
+                P[i, j] -= hP[i] * hP[j] / sv
+    for i in range(n2):
+        st[ox + i] = x[i]
+        for j in range(n2):
+            st[oP + i * n2 + j] = P[i, j]
+    st[s0 + SS_THM] = thm
+
+
+@njit(cache=True)
+def _round_start(t, gpar, st):
+    """A round's start: the cancelled modes' phasors about the motor's rest, from the
+    chain observer; the hub's rest so far."""
+    g0 = int(gpar[GP_SP])
+    s0 = int(gpar[GP_SP_ST])
+    m = int(gpar[g0 + SP_M])
+    nc = int(gpar[g0 + SP_NC])
+    ox = s0 + SS_HEAD + 2 * m
+    otm = g0 + int(gpar[g0 + SP_OTM])
+    ow = g0 + int(gpar[g0 + SP_OW])
+    u = st[s0 + SS_THM] / gpar[g0 + SP_N]
+    for i in range(nc):
+        a = 0.0
+        b = 0.0
+        for j in range(m):
+            y = st[ox + j] - (u if j == 0 else 0.0)
+            a += gpar[otm + i * m + j] * y
+            b += gpar[otm + i * m + j] * st[ox + m + j]
+        st[s0 + SS_HEAD + i] = a
+        st[s0 + SS_HEAD + m + i] = b / gpar[ow + i]
+    st[s0 + SS_T0] = t
+    st[s0 + SS_TOTAL] = u
+    st[s0 + SS_J] = 0.0
+    st[s0 + SS_ROUND] += 1.0
+
+
+@njit(cache=True)
+def _round_step(gpar, st):
+    """The round's next step (joint rad): the first of the least-norm steps over its
+    remaining times, from its first phasors less the steps measured so far."""
+    g0 = int(gpar[GP_SP])
+    s0 = int(gpar[GP_SP_ST])
+    m = int(gpar[g0 + SP_M])
+    nc = int(gpar[g0 + SP_NC])
+    og = g0 + int(gpar[g0 + SP_OG])
+    j = int(st[s0 + SS_J])
+    row = og + j * (1 + 2 * nc)
+    d = gpar[row] * (st[s0 + SS_TARGET] - st[s0 + SS_TOTAL])
+    for i in range(nc):
+        d += gpar[row + 1 + 2 * i] * st[s0 + SS_HEAD + i]
+        d += gpar[row + 2 + 2 * i] * st[s0 + SS_HEAD + m + i]
+    return d
+
+
+@njit(cache=True)
+def _step_done(t, thm, gpar, st):
+    """A step has ended: its measured displacement updates its direction's level and the
+    round's phasors (the step acts at its slide's middle, 1.5 samples after the pulse)."""
+    g0 = int(gpar[GP_SP])
+    s0 = int(gpar[GP_SP_ST])
+    m = int(gpar[g0 + SP_M])
+    nc = int(gpar[g0 + SP_NC])
+    ow = g0 + int(gpar[g0 + SP_OW])
+    op = g0 + int(gpar[g0 + SP_OP])
+    h = gpar[GP_TS]
+    J = gpar[g0 + SP_J]
+    d = thm - st[s0 + SS_ZSTART]
+    dreq = st[s0 + SS_DREQ]
+    pulse = st[s0 + SS_PULSE]
+    k = SS_LEVP if dreq > 0.0 else SS_LEVN
+    if abs(d) > 0.03 * abs(dreq) and d * dreq > 0.0:
+        f_obs = pulse * pulse * h * h / (2.0 * J * abs(d) + abs(pulse) * h * h)
+        st[s0 + k] = np.sqrt(st[s0 + k] * f_obs)
+    delta = d / gpar[g0 + SP_N]
+    tau = st[s0 + SS_TP] + 1.5 * h - st[s0 + SS_T0]
+    for i in range(nc):
+        w = gpar[ow + i]
+        st[s0 + SS_HEAD + i] -= delta * gpar[op + i] * np.cos(w * tau)
+        st[s0 + SS_HEAD + m + i] -= delta * gpar[op + i] * np.sin(w * tau)
+    st[s0 + SS_TOTAL] += delta
+    st[s0 + SS_PEND] = 0.0
+
+
+@njit(cache=True)
+def stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st):
+    """One sample of the planned stop on friction (flexarm.control.friction_stop):
+    (holding, torque), the torque (the hold and any pulse, without the table's) in use
+    where holding.  It arms when the plan comes to rest after a move, observes the chain
+    beyond the motor from then on, and steps the stuck motor in rounds that end within
+    the settle time; from the first pulse it holds, until the plan moves again."""
+    g0 = int(gpar[GP_SP])
+    s0 = int(gpar[GP_SP_ST])
+    if s_f != 0.0:
+        st[s0 + SS_PHASE] = SS_IDLE
+        st[s0 + SS_MOVED] = 1.0
+        st[s0 + SS_HOLD] = 0.0
+        st[s0 + SS_PEND] = 0.0
+        return False, 0.0
+    im = int(gpar[g0 + SP_MENC])
+    thm = z[im]
+    N = gpar[g0 + SP_N]
+    h = gpar[GP_TS]
+    if st[s0 + SS_PHASE] == SS_IDLE:
+        if st[s0 + SS_MOVED] == 0.0 or not np.isfinite(thm):
+            return False, 0.0
+        st[s0 + SS_MOVED] = 0.0
+        st[s0 + SS_PHASE] = SS_OBSERVING
+        st[s0 + SS_TREST] = t
+        st[s0 + SS_ROUND] = 0.0
+        st[s0 + SS_J] = gpar[g0 + SP_STEPS]
+        st[s0 + SS_NEXT] = t + gpar[g0 + SP_WAIT] * h
+        # the hub's rest: the motor encoder's reference at rest, at the joint
+        st[s0 + SS_TARGET] = zref[kz, im] / N if kz >= 0 else 0.0
+        _chain_start(thm, gpar, st)
+        return False, 0.0
+    holding = st[s0 + SS_HOLD] != 0.0
+    hold = 0.0
+    if holding:
+        w = gpar[GP_FOMEGA]
+        hold = st[s0 + SS_HA] * np.sin(w * t) + st[s0 + SS_HB] * np.cos(w * t)
+    if not np.isfinite(thm):
+        return holding, hold
+    _chain_update(thm, work, zref, kz, gpar, st)
+    spacing = gpar[g0 + SP_SPACING]
+    steps = gpar[g0 + SP_STEPS]
+    if st[s0 + SS_PEND] != 0.0:
+        if thm == st[s0 + SS_ZLAST]:
+            st[s0 + SS_STILL] += 1.0
+        else:
+            st[s0 + SS_STILL] = 0.0
+        st[s0 + SS_ZLAST] = thm
+        if (st[s0 + SS_STILL] >= gpar[GP_STILL_N]
+                or t - st[s0 + SS_TP] >= (spacing - 1.0) * h - 1e-9):
+            _step_done(t, thm, gpar, st)
+        return holding, hold
+    if t < st[s0 + SS_NEXT] - 1e-9:
+        return holding, hold
+    if st[s0 + SS_J] >= steps:
+        # a new round, if it ends within the settle time
+        if t + spacing * steps * h > st[s0 + SS_TREST] + gpar[g0 + SP_SETTLE] + 1e-9:
+            return holding, hold
+        _round_start(t, gpar, st)
+    if t < st[s0 + SS_T0] + st[s0 + SS_J] * spacing * h - 1e-9:
+        return holding, hold
+    delta = _round_step(gpar, st)
+    st[s0 + SS_J] += 1.0
+    if st[s0 + SS_J] >= steps:
+        st[s0 + SS_NEXT] = t + gpar[g0 + SP_WAIT] * h
+    d = delta * N
+    if abs(d) < 1e-6 * N or st[ST_FHAT] <= gpar[GP_FTRUST]:
+        # nothing to step, or no friction found: the loop's feedback holds the motor
+        return holding, hold
+    if not holding:
+        # from the first pulse on, the hold is the friction fit's disturbance model
+        st[s0 + SS_HOLD] = 1.0
+        st[s0 + SS_HA] = st[ST_FTH + 1]
+        st[s0 + SS_HB] = st[ST_FTH + 2]
+        if st[s0 + SS_LEVP] == 0.0:
+            st[s0 + SS_LEVP] = st[ST_FHAT]
+            st[s0 + SS_LEVN] = st[ST_FHAT]
+        holding = True
+        w = gpar[GP_FOMEGA]
+        hold = st[s0 + SS_HA] * np.sin(w * t) + st[s0 + SS_HB] * np.cos(w * t)
+    F = st[s0 + SS_LEVP] if d > 0.0 else st[s0 + SS_LEVN]
+    J = gpar[g0 + SP_J]
+    pulse = F / 2.0 + np.sqrt(F * F / 4.0 + 2.0 * J * F * abs(d) / (h * h))
+    if d < 0.0:
+        pulse = -pulse
+    if taumax > 0.0:
+        pulse = min(max(pulse, -taumax - hold), taumax - hold)
+    st[s0 + SS_PEND] = 1.0
+    st[s0 + SS_TP] = t
+    st[s0 + SS_DREQ] = d
+    st[s0 + SS_PULSE] = pulse
+    st[s0 + SS_ZSTART] = thm
+    st[s0 + SS_ZLAST] = thm
+    st[s0 + SS_STILL] = 0.0
+    st[s0 + SS_NPULSE] += 1.0
+    return True, hold + pulse

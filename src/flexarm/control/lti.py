@@ -158,9 +158,7 @@ class LinearController(_Compiled):
             self._gpar = gpar
         else:
             self._gpar[:ck.GP_FMAX] = gpar[:ck.GP_FMAX]
-        n_log = int(self._gpar[ck.GP_PAY_LOG])
-        if n_log:                 # the payload identifier's log follows the status
-            self._st = np.zeros(ck.ST_SIZE + 2 * n_log)
+        self._new_status()
         if past_end is not None:
             self.past_end = past_end
         self.reset()
@@ -225,8 +223,65 @@ class LinearController(_Compiled):
         g[ck.GP_PAY_COL] = 2
         g[ck.GP_PAY_LOG] = n
         self._payload_range = family.design_range or (float(m[0]), float(m[-1]))
-        self._st = np.zeros(ck.ST_SIZE + 2 * n)
+        self._new_status()
         self.reset()
+
+    def _new_status(self) -> None:
+        """The status array: the block's status, then the payload identifier's log (with
+        GP_PAY_LOG > 0), then the planned stop's state (with GP_SP > 0)."""
+        g = self._gpar
+        n = ck.ST_SIZE + 2 * int(g[ck.GP_PAY_LOG])
+        g[ck.GP_SP_ST] = n
+        if g[ck.GP_SP] > 0:
+            n += ck.stop_state_size(int(g[int(g[ck.GP_SP]) + ck.SP_M]))
+        self._st = np.zeros(n)
+
+    def configure_stop(self, design) -> None:
+        """The planned stop on friction (:mod:`flexarm.control.friction_stop`) in the
+        compiled block, from its :class:`~flexarm.control.friction_stop.StopDesign`
+        (None: off).  Needs :meth:`configure_friction` and :meth:`configure_stuck`."""
+        g = self._gpar[:ck.GP_SIZE].copy()
+        g[ck.GP_SP] = 0.0
+        if design is not None:
+            arrays = [design.frequencies, design.shift, design.to_modal,
+                      design.Ad, design.B0, design.B1, design.C, design.D, design.R,
+                      design.Q, design.P0, design.gains]
+            head = np.zeros(ck.SP_HEAD)
+            head[ck.SP_M] = design.frequencies.size
+            head[ck.SP_NC] = design.cancelled
+            head[ck.SP_STEPS] = design.steps
+            head[ck.SP_SPACING] = design.spacing
+            head[ck.SP_SETTLE] = design.settle_time
+            head[ck.SP_J] = design.motor_inertia
+            head[ck.SP_N] = design.gear_ratio
+            head[ck.SP_NCH] = len(design.channels)
+            head[ck.SP_MENC] = design.motor_channel
+            if len(design.channels) > ck.SP_CHMAX:
+                raise DesignError(f"planned stop: {len(design.channels)} chain channels, "
+                                  f"at most {ck.SP_CHMAX}")
+            head[ck.SP_CH:ck.SP_CH + len(design.channels)] = design.channels
+            head[ck.SP_WAIT] = design.wait
+            o = ck.SP_HEAD
+            for slot, arr in zip(range(ck.SP_OW, ck.SP_OG + 1), arrays, strict=True):
+                head[slot] = o
+                o += np.asarray(arr).size
+            g[ck.GP_SP] = ck.GP_SIZE
+            g = np.concatenate([g, head] + [np.asarray(a, float).ravel() for a in arrays])
+        self._gpar = g
+        self._new_status()
+        self.reset()
+
+    @property
+    def stop_status(self) -> dict | None:
+        """The planned stop since the last reset: pulses made, rounds begun, and the
+        friction levels its steps showed (N m, by direction); None without it."""
+        g = self._gpar
+        if g[ck.GP_SP] == 0:
+            return None
+        s0 = int(g[ck.GP_SP_ST])
+        st = self._st
+        return {"pulses": int(st[s0 + ck.SS_NPULSE]), "rounds": int(st[s0 + ck.SS_ROUND]),
+                "levels_Nm": [float(st[s0 + ck.SS_LEVP]), float(st[s0 + ck.SS_LEVN])]}
 
     @property
     def identifies_payload(self) -> bool:

@@ -89,6 +89,7 @@ from .design import RIG_TORQUE_LIMIT, design_flexible
 from .estimation import KalmanFilter, check_observable, estimator_model
 from .faults import jump_bounds
 from .friction import STILL_SAMPLES, TORQUE_NOISE, friction_direction, friction_settings, rest_speed
+from .friction_stop import stop_design
 from .hub_loop import hub_loop_blocks
 from .lqg import RegulatorRules, RigController, design_regulator, grid_max, min_damping, realization
 from .lti import Feedforward
@@ -1026,6 +1027,10 @@ def design_rig(model, sensors, task: RigTask, rules: RigRules = RigRules(),
                                  kinds.index("motor_encoder"), STILL_SAMPLES,
                                  TORQUE_NOISE * rules.friction_max)
             fs = {**fs, "stuck_still_samples": STILL_SAMPLES, "rest_speed_rad_per_s": v_rest}
+            if task.kind != "sine":
+                stop = stop_design(model, sensors, rules.sample_time, rules.settle_time)
+                ctrl.configure_stop(stop)
+                fs["planned_stop"] = stop.info if stop is not None else None
         info["friction_compensation"] = ctrl.info["friction_compensation"] = fs
     if rules.identify_payload:
         info["payload_identification"] = ctrl.info["payload_identification"] = \

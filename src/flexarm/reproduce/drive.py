@@ -139,7 +139,9 @@ def _report(lines, table, drives):
         "feedforward follows that curve (`controller.rig.stiffness_curve`). Each runs "
         "without friction compensation, and then told "
         f"only a bound, `friction_max = {FRICTION_MAX:g}` N m (`flexarm.control.friction`: "
-        "a feedforward along the plan, its level estimated online). Sine: max abs hub "
+        "a feedforward along the plan, its level estimated online; on the move also "
+        "`flexarm.control.friction_stop`, the stop planned as pulses of the stuck "
+        "motor). Sine: max abs hub "
         "error over t >= 1 s [deg]. Move: hub error and residual tip over t >= 1.5 s "
         "[deg / mm]. Each cell gives the plain value, then the compensated one.", "",
         "| drive | " + " | ".join(lab for _, lab, _, _ in CONTROLLERS) + " |",
@@ -163,11 +165,13 @@ def _report(lines, table, drives):
         "Issue 22's targets: on motor friction up to 0.03 N m, the sine within 0.002 deg, "
         "the move within 0.001 deg and 0.01 mm. On the whole drive, the sine within "
         "0.005 deg, the move within 0.002 deg and 0.02 mm. The servo's sine meets the "
-        f"friction targets (its estimate at 0.03 N m: {_fmt(est)} N m). What is not met "
-        "yet, and why, is in docs/rig.md, \"On a drive with friction\":",
-        "- the move stops 0.004-0.006 deg short of its target and sticks there (without "
-        "compensation it hunts at rest: the disturbance estimator integrates the stuck "
-        "motor's friction);",
+        f"friction targets (its estimate at 0.03 N m: {_fmt(est)} N m), and the LQG's "
+        "move meets them with its planned stop (without compensation it hunts at rest: "
+        "the disturbance estimator integrates the stuck motor's friction). What is not "
+        "met yet, and why, is in docs/rig.md, \"On a drive with friction\":",
+        "- on the whole drive the move still misses them (the table's last row): the "
+        "planned stop's observer takes the gear for the linear spring, and at rest the "
+        "gear sits in its soft zone;",
         "- the transmission error's amplitude at the joint, 0.0083 deg, shows in the hub "
         "at the sine's motor speeds, where a 1 kHz loop acting through the motor cannot "
         "cancel it (docs/rig.md, \"The transmission error\");",
