@@ -48,7 +48,6 @@ import json
 import sys
 
 import numpy as np
-import scipy.linalg
 
 import flexarm as fa
 from flexarm.arm import SensorSet
@@ -56,6 +55,7 @@ from flexarm.arm.drive import Drive
 from flexarm.arm.linear import statespace
 from flexarm.control import kernel as ck
 from flexarm.control.friction import TORQUE_NOISE
+from flexarm.control.friction_stop import stop_design
 from flexarm.control.rig import RigRules, RigTask
 from flexarm.sim.closed_loop_plan import rig_controller
 from flexarm.sim.metrics import run_metrics
@@ -77,49 +77,22 @@ class LockedChain:
     the joint encoder, the root strain and the tip accelerometer (module docstring)."""
 
     def __init__(self, model, sensors, ts):
-        p = model.params
-        self.N = p.gear_ratio
+        # the matrices are the built-in stop's (flexarm.control.friction_stop)
+        d = stop_design(model, sensors, ts, 1.0)
+        self.N = d.gear_ratio
+        self.W, self.p, self.m = d.frequencies, d.shift, d.frequencies.size
+        self.to_modal = d.to_modal
+        self.Ad, self.B0, self.B1, self.C, self.D = d.Ad, d.B0, d.B1, d.C, d.D
+        self.R, self.Q, self.P0 = np.diag(d.R), d.Q, np.diag(d.P0)
         nd = model.n_modes + 2
-        M = model.mass_matrix(model.rest_state())[1:, 1:]
-        Kf = model.stiffness_matrix()
-        K, k0 = Kf[1:, 1:], Kf[1:, 0]
-        w2, self.Phi = scipy.linalg.eigh(K, M)
-        self.W = np.sqrt(w2)
-        self.M = M
-        m = len(w2)
-        self.m = m
-        # the rest shift of a step: mode i's phasor moves by -delta p_i
-        self.p = self.Phi.T @ M @ np.eye(m)[0]
-        Minv = np.linalg.inv(M)
-        A = np.block([[np.zeros((m, m)), np.eye(m)], [-Minv @ K, np.zeros((m, m))]])
-        B = np.concatenate([np.zeros(m), -Minv @ k0])
-        # first-order hold of theta_M between samples
-        aug = np.zeros((2 * m + 2, 2 * m + 2))
-        aug[:2 * m, :2 * m] = A
-        aug[:2 * m, 2 * m] = B
-        aug[2 * m, 2 * m + 1] = 1.0 / ts
-        E_ = scipy.linalg.expm(aug * ts)
-        self.Ad = E_[:2 * m, :2 * m]
-        g1, g2 = E_[:2 * m, 2 * m], E_[:2 * m, 2 * m + 1]
-        self.B0, self.B1 = g1 - g2, g2
-        C = np.asarray(statespace(model).C)
-        rows = [1, 3, 4]                      # theta_J, root strain, tip acceleration
-        self.C = np.concatenate([C[rows][:, 1:nd], C[rows][:, nd + 1:]], axis=1)
-        self.D = C[rows][:, 0]
-        self.tip = C[2, 1:nd] @ self.Phi      # tip deflection per unit modal coordinate
-        ch = {c.kind: c for c in sensors.channels}
-        q_j = 2 * np.pi / ch["joint_encoder"].counts_per_rev
-        q_m = 2 * np.pi / ch["motor_encoder"].counts_per_rev
-        self.R = np.diag([q_j**2 / 12, ch["strain_gauge"].noise_std**2,
-                          ch["accelerometer"].noise_std**2])
-        self.Q = np.outer(g1, g1) * q_m**2 / 12 + 1e-16 * np.eye(2 * m)
-        self.q_j = q_j
+        # tip deflection per unit modal coordinate
+        self.tip = np.asarray(statespace(model).C)[2, 1:nd] @ np.linalg.inv(d.to_modal)
 
     def start(self, z):
         m = self.m
         self.x = np.zeros(2 * m)
         self.x[0] = z[0] / self.N
-        self.P = np.diag([self.q_j**2] + [1e-6] * (m - 1) + [1e-2] * m)
+        self.P = self.P0.copy()
         self.theta_m = z[0]
 
     def update(self, z):
@@ -139,7 +112,7 @@ class LockedChain:
         its frequency (the phasor's two parts)."""
         y = self.x[:self.m].copy()
         y[0] -= self.theta_m / self.N
-        return self.Phi.T @ self.M @ y, self.Phi.T @ self.M @ self.x[self.m:] / self.W
+        return self.to_modal @ y, self.to_modal @ self.x[self.m:] / self.W
 
     def tip_amplitude(self):
         a, b = self.modal()
