@@ -617,6 +617,9 @@ class Scenario:
         if info is not None and "friction_compensation" in info:
             # the motor friction's level the block estimated (flexarm.control.friction)
             out["friction_estimate_Nm"] = self.controller.friction_estimate
+            stop = getattr(self.controller, "stop_status", None)
+            if stop is not None:    # the planned stop's pulses (control.friction_stop)
+                out["planned_stop"] = stop
         if info is not None:       # the rig's design: the derived settings of its rules
             for k in RIG_METRICS:
                 out.setdefault(k, None)
