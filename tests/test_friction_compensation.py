@@ -246,3 +246,23 @@ def test_the_frictionless_move_is_unchanged_by_the_compensation(move):
     assert m[0]["hub_error_deg"] <= 1.2 * m[1]["hub_error_deg"]
     assert m[0]["residual_tip_mm"] <= 1.2 * m[1]["residual_tip_mm"]
     assert ctrl.stop_status["pulses"] == 0      # the fit finds no friction to stop on
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("fc", [0.01, 0.03])
+def test_each_rest_of_a_sequence_gets_its_planned_stop(fc):
+    """A sequence on friction (0, 1, 0.4, 1.2 rad, 1 s moves, 0.5 s holds), the LQG told
+    friction_max = 0.03: the stop arms at every rest, and after the last move the
+    targets hold, 0.001 deg and 0.01 mm (measured 0.00037 / 0.00063 deg and 0.0071 /
+    0.0090 mm; without the stop 0.0049 / 0.0079 deg and 0.064 / 0.11 mm)."""
+    from flexarm.sim.closed_loop_plan import rig_controller
+
+    task = RigTask.sequence([0.0, 1.0, 0.4, 1.2], 1.0, 0.5)
+    ctrl, _ = rig_controller(MODEL, RIG, task, RigRules(friction_max=0.03), "lqg")
+    dist = fa.Disturbance(amplitude=20.0, frequency=1.0, entry="acceleration")
+    plant = fa.FlexiblePlant(MODEL, Drive(coulomb_friction=fc, static_ratio=1.5))
+    res = fa.simulate(plant, ctrl, task.duration, dist, sensor=RIG)
+    m = run_metrics(res, 1.0, ctrl.reference)
+    assert m["hub_error_deg"] <= 0.001 and m["residual_tip_mm"] <= 0.01
+    # every rest stepped its motor: more pulses than one rest's two rounds can make
+    assert ctrl.stop_status["pulses"] > 2 * 7
