@@ -38,8 +38,9 @@ move on friction").  This study stops it where it should stop, with the rig's se
 
 It is a wrapper around the controller's ``step(t, z)``, a study piece. The built-in stop
 differs in its rules (docs/rig.md, "The planned stop"): the spacing by the round's
-pseudo-inverse norm, the observer's waits from the settle time, the hold with the
-table's torque, and the block's observer told the pulses.
+pseudo-inverse norm, the observer's waits from the settle time, a state for the hub's
+offset from the motor's rest in the observer, the hold with the table's torque, and the
+block's observer told the pulses.
 """
 
 from __future__ import annotations
@@ -82,8 +83,11 @@ class LockedChain:
         self.N = d.gear_ratio
         self.W, self.p, self.m = d.frequencies, d.shift, d.frequencies.size
         self.to_modal = d.to_modal
-        self.Ad, self.B0, self.B1, self.C, self.D = d.Ad, d.B0, d.B1, d.C, d.D
-        self.R, self.Q, self.P0 = np.diag(d.R), d.Q, np.diag(d.P0)
+        # (the study's observer has no state for the hub's offset: the chain's part)
+        n = 2 * self.m
+        self.Ad, self.B0, self.B1 = d.Ad[:n, :n], d.B0[:n], d.B1[:n]
+        self.C, self.D = d.C[:, :n], d.D
+        self.R, self.Q, self.P0 = np.diag(d.R), d.Q[:n, :n], np.diag(d.P0[:n])
         nd = model.n_modes + 2
         # tip deflection per unit modal coordinate
         self.tip = np.asarray(statespace(model).C)[2, 1:nd] @ np.linalg.inv(d.to_modal)

@@ -185,7 +185,7 @@ def test_step_from_python_gives_the_compiled_torques_when_stuck(move):
 def test_the_move_does_not_hunt_at_rest(move, fc):
     """Issue 22's 21.5 s run (the move, then a 20 s hold) on motor friction F_c: no limit
     cycle, no hunting.  The last 4 s are within the move's targets, hub <= 0.001 deg and
-    tip <= 0.01 mm (measured 0.00007, 0.00006, 0.0001 deg and 0.0037, 0.0022, 0.0050
+    tip <= 0.01 mm (measured 0.00008, 0.00005, 0.00012 deg and 0.0033, 0.0024, 0.0049
     mm), and the torque barely moves there (TV under 0.2 N m/s; the cycle that the
     disturbance estimator made before had 2 N m/s and the hub swinging +-0.3 deg;
     measured 0.03 N m/s)."""
@@ -205,7 +205,7 @@ def test_the_move_meets_its_targets_on_motor_friction(move, fc):
     """Issue 22's move targets on friction: hub <= 0.001 deg and residual tip <= 0.01 mm
     over [1.5, 3.5] s, the LQG told only friction_max = 0.03 N m.  The planned stop
     (flexarm.control.friction_stop) steps the stuck motor onto its target and leaves the
-    beam at rest: measured 0.00018, 0.00023, 0.00036 deg and 0.0050, 0.0044, 0.0075 mm
+    beam at rest: measured 0.00018, 0.00024, 0.00040 deg and 0.0048, 0.0047, 0.0076 mm
     (without it 0.0042-0.0059 deg and 0.066-0.15 mm).  The residual depends on the
     sensors' noise: over seeds 0-5, 17 of the 18 runs were under 0.01 mm (docs/rig.md)."""
     ctrl, dist = move
@@ -220,7 +220,7 @@ def test_the_move_meets_its_targets_on_motor_friction(move, fc):
 @pytest.mark.parametrize("fc", [0.01, 0.03])
 def test_the_n2_move_on_an_n4_plant_with_friction(move, fc):
     """The n = 2 design's move on the n = 4 plant on friction: within twice the targets,
-    0.002 deg and 0.02 mm (measured 0.00030 / 0.00044 deg and 0.010 / 0.014 mm; the
+    0.002 deg and 0.02 mm (measured 0.00027 / 0.00043 deg and 0.011 / 0.014 mm; the
     plant's modes at 614 and 1267 rad/s, which the stop's observer does not know, ring
     in the accelerometer after each pulse)."""
     ctrl, dist = move
@@ -253,8 +253,8 @@ def test_the_frictionless_move_is_unchanged_by_the_compensation(move):
 def test_each_rest_of_a_sequence_gets_its_planned_stop(fc):
     """A sequence on friction (0, 1, 0.4, 1.2 rad, 1 s moves, 0.5 s holds), the LQG told
     friction_max = 0.03: the stop arms at every rest, and after the last move the
-    targets hold, 0.001 deg and 0.01 mm (measured 0.00037 / 0.00063 deg and 0.0071 /
-    0.0090 mm; without the stop 0.0049 / 0.0079 deg and 0.064 / 0.11 mm)."""
+    targets hold, 0.001 deg and 0.01 mm (measured 0.00036 / 0.00073 deg and 0.0067 /
+    0.0086 mm; without the stop 0.0049 / 0.0079 deg and 0.064 / 0.11 mm)."""
     from flexarm.sim.closed_loop_plan import rig_controller
 
     task = RigTask.sequence([0.0, 1.0, 0.4, 1.2], 1.0, 0.5)

@@ -51,8 +51,13 @@ def test_the_sampled_chain_follows_the_chain_with_its_input_ramped(design):
 
     sol = scipy.integrate.solve_ivp(f, (0.0, TS), x0, method="DOP853", rtol=1e-12,
                                     atol=1e-15)
-    x1 = design.Ad @ x0 + design.B0 * u0 + design.B1 * u1
+    n = 2 * m
+    x1 = design.Ad[:n, :n] @ x0 + design.B0[:n] * u0 + design.B1[:n] * u1
     np.testing.assert_allclose(x1, sol.y[:, -1], rtol=1e-9, atol=1e-13)
+    # the hub's offset, the observer's last state, is constant but for its process noise,
+    # and only the joint encoder reads it
+    assert design.Ad[n, n] == 1.0 and not design.Ad[n, :n].any() and not design.Ad[:n, n].any()
+    assert list(design.C[:, n]) == [1.0, 0.0, 0.0]
 
 
 def test_a_pulse_moves_a_body_on_coulomb_friction_as_the_law_says():

@@ -19,7 +19,10 @@ therefore
    it reads the motor encoder as its input, ramped between two readings (held, the
    moving motor's staircase kicks the hub's own mode on the gear), and the joint
    encoder, the root strain and the tip accelerometer as its outputs.  It needs no
-   friction model: the friction acts on the motor, whose angle it reads.
+   friction model: the friction acts on the motor, whose angle it reads.  A last state
+   is the hub's offset from the motor's rest, which only the joint encoder reads (what
+   the gear's kinematics leave, such as its transmission error): the stop lands the
+   hub, not :math:`\theta_M/N`.
 2. **plans rounds of motor steps.**  A quick step of :math:`\theta_M/N` by
    :math:`\delta` moves the chain's rest by :math:`\delta e_J`, so mode i's phasor
    :math:`(a_i, b_i)` (displacement, velocity over frequency) moves by
@@ -201,31 +204,44 @@ def stop_design(model, sensors, sample_time: float, settle_time: float,
     aug[:2 * m, 2 * m] = B
     aug[2 * m, 2 * m + 1] = 1.0 / h
     E = scipy.linalg.expm(aug * h)
-    Ad = E[:2 * m, :2 * m]
+    Ad = np.eye(2 * m + 1)
+    Ad[:2 * m, :2 * m] = E[:2 * m, :2 * m]
     g1, g2 = E[:2 * m, 2 * m], E[:2 * m, 2 * m + 1]
-    # the channels, linearised at rest: columns (theta_M, y, dtheta_M, dy)
+    # the channels, linearised at rest: columns (theta_M, y, dtheta_M, dy); the joint
+    # encoder also reads the hub's offset from the motor's rest that the gear's
+    # kinematics leave (its transmission error, its soft zone), a last state
     Cz, _ = sensors.linearize(model)
     nd = m + 1
-    C = np.concatenate([Cz[list(chans)][:, 1:nd], Cz[list(chans)][:, nd + 1:]], axis=1)
+    C = np.concatenate([Cz[list(chans)][:, 1:nd], Cz[list(chans)][:, nd + 1:],
+                        np.array([[float(kinds[i] == "joint_encoder")] for i in chans])],
+                       axis=1)
     D = Cz[list(chans)][:, 0]
     R = np.array([sensors.channels[i].variance for i in chans])
     if not np.all(R > 0):
         raise ConfigError("the planned stop's channels need a quantisation or a noise "
                           "(sensors.*.noise_std or counts_per_rev)")
     q_m = sensors.channels[kinds.index("motor_encoder")].variance
-    # the motor encoder's error is the chain's input error
-    Q = np.outer(g1, g1) * q_m + 1e-16 * np.eye(2 * m)
+    # the motor encoder's error is the chain's input error; the offset may drift by a
+    # tenth of a joint-encoder count per sample (it moves with the motor's steps)
+    r_j = (sensors.channels[kinds.index("joint_encoder")].resolution
+           if "joint_encoder" in kinds else 0.0)
+    Q = np.zeros((2 * m + 1, 2 * m + 1))
+    Q[:2 * m, :2 * m] = np.outer(g1, g1) * q_m + 1e-16 * np.eye(2 * m)
+    Q[2 * m, 2 * m] = (0.1 * r_j)**2
     # the start: the hub within a joint-encoder count of the motor's rest (a motor count
     # without a joint encoder), the beam within about a millimetre, the rates loosely
     res = (sensors.channels[kinds.index("joint_encoder")].resolution if "joint_encoder" in kinds
            else sensors.channels[kinds.index("motor_encoder")].resolution
            / model.params.gear_ratio)
-    P0 = np.array([res**2] + [1e-6] * (m - 1) + [1e-2] * m)
+    # the offset's prior: 100 joint-encoder counts (0.034 deg, some 2 arcmin, the size of
+    # a harmonic drive's kinematic error; none without a joint encoder)
+    P0 = np.array([res**2] + [1e-6] * (m - 1) + [1e-2] * m + [(100 * r_j)**2])
     # the round's problems: the remaining steps j..S-1 at tau_j = j spacing
     tau = np.arange(steps) * spacing * h
     gains = np.array([np.linalg.pinv(_round_matrix(W[:nc], shift[:nc], tau[j:]))[0]
                       for j in range(steps)])
-    return StopDesign(W, to_modal, shift, Ad, g1 - g2, g2, C, D, R, Q, P0, gains,
+    B0, B1 = np.append(g1 - g2, 0.0), np.append(g2, 0.0)
+    return StopDesign(W, to_modal, shift, Ad, B0, B1, C, D, R, Q, P0, gains,
                       chans, kinds.index("motor_encoder"), nc, steps, spacing, wait,
                       float(settle_time), float(model.params.motor_inertia),
                       float(model.params.gear_ratio), h)

@@ -366,8 +366,8 @@ SP_HEAD = SP_OG + 1
 # start, the hub's rest theta_M / N with the steps so far, a step in progress (its
 # start, requested motor step, pulse, the encoder at its start and its last reading, the
 # samples it has stood still), the hold (on, a, b), the levels per direction, the pulses
-# made, the target; from SS_HEAD the round's phasors (a, b: SS_M each), the chain's
-# state (2 m) and its covariance ((2 m)^2)
+# made, the target; from SS_HEAD the round's phasors (a, b: SS_M each), the chain
+# observer's state (the chain's 2 m, then the hub's offset) and its covariance
 (SS_PHASE, SS_MOVED, SS_TREST, SS_THM, SS_ROUND, SS_J, SS_NEXT, SS_T0, SS_TOTAL, SS_PEND,
  SS_TP, SS_DREQ, SS_PULSE, SS_ZSTART, SS_ZLAST, SS_STILL, SS_HOLD, SS_HA, SS_HB, SS_LEVP,
  SS_LEVN, SS_NPULSE, SS_TARGET) = range(23)
@@ -923,8 +923,10 @@ def _disturbance_prediction(t, gpar, st, work, o_x):
 
 # --- the planned stop on friction (flexarm.control.friction_stop) ---------------------
 def stop_state_size(m):
-    """The planned stop's state slots for a chain of m modes."""
-    return SS_HEAD + 4 * m + 4 * m * m
+    """The planned stop's state slots for a chain of m modes: the round's phasors, and the
+    chain observer's state (the chain's 2 m and the hub's offset) and covariance."""
+    n = 2 * m + 1
+    return SS_HEAD + 2 * m + n + n * n
 
 
 @njit(cache=True, inline="always")
@@ -935,12 +937,12 @@ def _stop_reading(i, work, zref, kz):
 
 @njit(cache=True)
 def _chain_start(thm, gpar, st):
-    """The chain observer's start: the hub at the motor's rest theta_M / N, at rest,
-    with the design's variances."""
+    """The chain observer's start: the hub at the motor's rest theta_M / N, at rest, no
+    offset, with the design's variances."""
     g0 = int(gpar[GP_SP])
     s0 = int(gpar[GP_SP_ST])
     m = int(gpar[g0 + SP_M])
-    n2 = 2 * m
+    n2 = 2 * m + 1
     ox = s0 + SS_HEAD + 2 * m
     oP = ox + n2
     op0 = g0 + int(gpar[g0 + SP_OP0])
@@ -960,7 +962,7 @@ def _chain_update(thm, work, zref, kz, gpar, st):
     g0 = int(gpar[GP_SP])
     s0 = int(gpar[GP_SP_ST])
     m = int(gpar[g0 + SP_M])
-    n2 = 2 * m
+    n2 = 2 * m + 1
     ox = s0 + SS_HEAD + 2 * m
     oP = ox + n2
     oA = g0 + int(gpar[g0 + SP_OAD])
@@ -1043,7 +1045,8 @@ def _round_start(t, gpar, st):
         st[s0 + SS_HEAD + i] = a
         st[s0 + SS_HEAD + m + i] = b / gpar[ow + i]
     st[s0 + SS_T0] = t
-    st[s0 + SS_TOTAL] = u
+    # the hub's rest: the motor's, and the gear's kinematic offset the joint encoder shows
+    st[s0 + SS_TOTAL] = u + st[ox + 2 * m]
     st[s0 + SS_J] = 0.0
     st[s0 + SS_ROUND] += 1.0
 
