@@ -27,11 +27,11 @@ def design():
 def test_the_chain_has_the_motor_locked_modes(design):
     """The observer's chain is the arm with the motor held: its frequencies are the
     model's motor-locked chain frequencies (rtol 1e-10: two eigen-solvers on the same
-    matrices), and the two below an eighth of the sample rate are cancelled."""
+    matrices); the two below an eighth of the sample rate (19.7 and 197 rad/s, not the
+    hub's 5228 rad/s) are cancelled, by a round of 7 steps."""
     np.testing.assert_allclose(design.frequencies,
                                MODEL.chain_frequencies(motor_locked=True), rtol=1e-10)
     assert design.cancelled == 2 and design.steps == 7
-    assert 1 + 2 * design.cancelled + 2 <= design.steps
 
 
 def test_the_sampled_chain_follows_the_chain_with_its_input_ramped(design):

@@ -62,10 +62,11 @@ Rules (:func:`stop_design`):
   in whole samples between :data:`MIN_SPACING` (a step's slide and the encoder's
   :data:`flexarm.control.friction.STILL_SAMPLES`) and the round spanning half the first
   locked mode's period (a posicast spread out), the one whose least-norm steps amplify
-  the errors of the round's data least (:func:`_spacing`: 24 ms for Table I);
-* the first round two spacings after the rest begins (the observer's start), each next
-  two spacings after the last; no round that would end after the settle time, so that
-  nothing moves the motor in the residual window;
+  the errors of the round's data least (:func:`_spacing`: 23 ms for Table I);
+* the rounds: as many as fit in the settle time, each after a wait of at least two
+  spacings for the observer, the time left over going to those waits (two rounds after
+  89 ms each for Table I); no round ends after the settle time, so that nothing moves
+  the motor in the residual window, and the observer stops there;
 * it engages only where the fit has found friction (the stuck-motor rule's level,
   ``TORQUE_NOISE friction_max``), at a rest that follows a move.
 
@@ -230,9 +231,8 @@ def stop_design(model, sensors, sample_time: float, settle_time: float,
     Q[2 * m, 2 * m] = (0.1 * r_j)**2
     # the start: the hub within a joint-encoder count of the motor's rest (a motor count
     # without a joint encoder), the beam within about a millimetre, the rates loosely
-    res = (sensors.channels[kinds.index("joint_encoder")].resolution if "joint_encoder" in kinds
-           else sensors.channels[kinds.index("motor_encoder")].resolution
-           / model.params.gear_ratio)
+    res = r_j or (sensors.channels[kinds.index("motor_encoder")].resolution
+                  / model.params.gear_ratio)
     # the offset's prior: 100 joint-encoder counts (0.034 deg, some 2 arcmin, the size of
     # a harmonic drive's kinematic error; none without a joint encoder)
     P0 = np.array([res**2] + [1e-6] * (m - 1) + [1e-2] * m + [(100 * r_j)**2])

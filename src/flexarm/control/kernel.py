@@ -362,12 +362,13 @@ SP_WAIT = SP_CH + SP_CHMAX
 SP_HEAD = SP_OG + 1
 # its state, st[GP_SP_ST + SS_*]: the phase (SS_IDLE, SS_OBSERVING), whether the plan
 # has moved since the last rest, the rest's start, the motor's last reading (rad), the
-# rounds begun, the next step of the round, when the next round may begin, the round's
-# start, the hub's rest theta_M / N with the steps so far, a step in progress (its
-# start, requested motor step, pulse, the encoder at its start and its last reading, the
-# samples it has stood still), the hold (on, a, b), the levels per direction, the pulses
-# made, the target; from SS_HEAD the round's phasors (a, b: SS_M each), the chain
-# observer's state (the chain's 2 m, then the hub's offset) and its covariance
+# rounds begun since the reset, the next step of the round, when the next round may
+# begin, the round's start, the hub's rest theta_M / N with the steps so far, a step in
+# progress (its start, requested motor step, pulse, the encoder at its start and its
+# last reading, the samples it has stood still), the hold (on, a, b), the levels per
+# direction, the pulses made, the target; from SS_HEAD the round's phasors (a, b: SS_M
+# each), the chain observer's state (the chain's 2 m, then the hub's offset) and its
+# covariance
 (SS_PHASE, SS_MOVED, SS_TREST, SS_THM, SS_ROUND, SS_J, SS_NEXT, SS_T0, SS_TOTAL, SS_PEND,
  SS_TP, SS_DREQ, SS_PULSE, SS_ZSTART, SS_ZLAST, SS_STILL, SS_HOLD, SS_HA, SS_HB, SS_LEVP,
  SS_LEVN, SS_NPULSE, SS_TARGET) = range(23)
@@ -935,16 +936,24 @@ def _stop_reading(i, work, zref, kz):
     return work[i] + (zref[kz, i] if kz >= 0 else 0.0)
 
 
-@njit(cache=True)
-def _chain_start(thm, gpar, st):
-    """The chain observer's start: the hub at the motor's rest theta_M / N, at rest, no
-    offset, with the design's variances."""
+@njit(cache=True, inline="always")
+def _chain_slots(gpar):
+    """Where the planned stop's parameters start in gpar (g0), its state in st (s0), the
+    chain's modes m, the observer's state size n2 (the chain's 2 m and the hub's offset),
+    and where its state (ox) and covariance (oP) lie in st."""
     g0 = int(gpar[GP_SP])
     s0 = int(gpar[GP_SP_ST])
     m = int(gpar[g0 + SP_M])
     n2 = 2 * m + 1
     ox = s0 + SS_HEAD + 2 * m
-    oP = ox + n2
+    return g0, s0, m, n2, ox, ox + n2
+
+
+@njit(cache=True)
+def _chain_start(thm, gpar, st):
+    """The chain observer's start: the hub at the motor's rest theta_M / N, at rest, no
+    offset, with the design's variances."""
+    g0, s0, m, n2, ox, oP = _chain_slots(gpar)
     op0 = g0 + int(gpar[g0 + SP_OP0])
     for i in range(n2):
         st[ox + i] = 0.0
@@ -959,12 +968,7 @@ def _chain_update(thm, work, zref, kz, gpar, st):
     """One sample of the chain observer: predict with theta_M ramped from its last
     reading to thm, then correct with each chain channel in turn (their errors are
     independent, so this is the joint update)."""
-    g0 = int(gpar[GP_SP])
-    s0 = int(gpar[GP_SP_ST])
-    m = int(gpar[g0 + SP_M])
-    n2 = 2 * m + 1
-    ox = s0 + SS_HEAD + 2 * m
-    oP = ox + n2
+    g0, s0, m, n2, ox, oP = _chain_slots(gpar)
     oA = g0 + int(gpar[g0 + SP_OAD])
     ob0 = g0 + int(gpar[g0 + SP_OB0])
     ob1 = g0 + int(gpar[g0 + SP_OB1])
@@ -1027,11 +1031,8 @@ def _chain_update(thm, work, zref, kz, gpar, st):
 def _round_start(t, gpar, st):
     """A round's start: the cancelled modes' phasors about the motor's rest, from the
     chain observer; the hub's rest so far."""
-    g0 = int(gpar[GP_SP])
-    s0 = int(gpar[GP_SP_ST])
-    m = int(gpar[g0 + SP_M])
+    g0, s0, m, _, ox, _ = _chain_slots(gpar)
     nc = int(gpar[g0 + SP_NC])
-    ox = s0 + SS_HEAD + 2 * m
     otm = g0 + int(gpar[g0 + SP_OTM])
     ow = g0 + int(gpar[g0 + SP_OW])
     u = st[s0 + SS_THM] / gpar[g0 + SP_N]
@@ -1098,6 +1099,14 @@ def _step_done(t, thm, gpar, st):
     st[s0 + SS_PEND] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _holding_torque(t, gpar, st, s0):
+    """The hold: the friction fit's model of the told disturbance class, latched at the
+    stop's first pulse."""
+    w = gpar[GP_FOMEGA]
+    return st[s0 + SS_HA] * np.sin(w * t) + st[s0 + SS_HB] * np.cos(w * t)
+
+
 @njit(cache=True)
 def stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st):
     """One sample of the planned stop on friction (flexarm.control.friction_stop):
@@ -1123,7 +1132,6 @@ def stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st):
         st[s0 + SS_MOVED] = 0.0
         st[s0 + SS_PHASE] = SS_OBSERVING
         st[s0 + SS_TREST] = t
-        st[s0 + SS_ROUND] = 0.0
         st[s0 + SS_J] = gpar[g0 + SP_STEPS]
         st[s0 + SS_NEXT] = t + gpar[g0 + SP_WAIT] * h
         # the hub's rest: the motor encoder's reference at rest, at the joint
@@ -1131,15 +1139,15 @@ def stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st):
         _chain_start(thm, gpar, st)
         return False, 0.0
     holding = st[s0 + SS_HOLD] != 0.0
-    hold = 0.0
-    if holding:
-        w = gpar[GP_FOMEGA]
-        hold = st[s0 + SS_HA] * np.sin(w * t) + st[s0 + SS_HB] * np.cos(w * t)
+    hold = _holding_torque(t, gpar, st, s0) if holding else 0.0
     if not np.isfinite(thm):
         return holding, hold
-    _chain_update(thm, work, zref, kz, gpar, st)
     spacing = gpar[g0 + SP_SPACING]
     steps = gpar[g0 + SP_STEPS]
+    deadline = st[s0 + SS_TREST] + gpar[g0 + SP_SETTLE]
+    if t <= deadline + 1e-9:
+        # past the settle time no round begins, so the observer's work is done
+        _chain_update(thm, work, zref, kz, gpar, st)
     if st[s0 + SS_PEND] != 0.0:
         if thm == st[s0 + SS_ZLAST]:
             st[s0 + SS_STILL] += 1.0
@@ -1154,7 +1162,7 @@ def stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st):
         return holding, hold
     if st[s0 + SS_J] >= steps:
         # a new round, if it ends within the settle time
-        if t + spacing * steps * h > st[s0 + SS_TREST] + gpar[g0 + SP_SETTLE] + 1e-9:
+        if t + spacing * steps * h > deadline + 1e-9:
             return holding, hold
         _round_start(t, gpar, st)
     if t < st[s0 + SS_T0] + st[s0 + SS_J] * spacing * h - 1e-9:
@@ -1176,8 +1184,7 @@ def stop_step(t, z, work, zref, kz, s_f, taumax, gpar, st):
             st[s0 + SS_LEVP] = st[ST_FHAT]
             st[s0 + SS_LEVN] = st[ST_FHAT]
         holding = True
-        w = gpar[GP_FOMEGA]
-        hold = st[s0 + SS_HA] * np.sin(w * t) + st[s0 + SS_HB] * np.cos(w * t)
+        hold = _holding_torque(t, gpar, st, s0)
     F = st[s0 + SS_LEVP] if d > 0.0 else st[s0 + SS_LEVN]
     J = gpar[g0 + SP_J]
     pulse = F / 2.0 + np.sqrt(F * F / 4.0 + 2.0 * J * F * abs(d) / (h * h))
